@@ -1,0 +1,790 @@
+"""
+Credit assignment model of DRACO2 (paper, "Credit Assignment Model", Alg. 4): a GRU encoder over the last
+``nu`` featurised steps and an attention decoder whose target sequence is ``(u_1 ... u_nu, r_e)``. The
+attention weights of the last output (the one predicting the extrinsic signal ``r_e``) are the credit
+``epsilon`` of each step; rows sum to 1.
+
+Two ways to use it: :class:`AttentionCreditAssigner` (a torch module for the DRACO2 algorithm) and
+:class:`CreditAssignmentReward` (a ``VecEnvWrapper`` that keeps per-env windows, trains on each extrinsic
+signal and returns credit-weighted payoffs to any stock SB3 algorithm). See ``docs/curiosity-and-credit.md``.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+import pickle
+import warnings
+from typing import Any, Literal
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common import utils
+from stable_baselines3.common.utils import get_device
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvObs, VecEnvStepReturn, VecEnvWrapper
+from torch import nn
+
+from sb3_draco.common.sequence_buffer import (
+    ActionEncoder,
+    RollingWindow,
+    RunningMoments,
+    check_finite_array,
+    check_finite_tensor,
+    check_int,
+    check_positive,
+    check_unit_interval,
+)
+
+__all__ = ["AttentionCreditAssigner", "CreditAssignmentReward"]
+
+AttentionKind = Literal["additive", "dot"]
+ValueSource = Literal["input", "encoder"]
+SignalQuery = Literal["learned", "decoder"]
+
+
+class AttentionCreditAssigner(nn.Module):
+    """
+    GRU encoder + content-based attention decoder over a window of ``nu`` steps.
+
+    **Encoder.** Step ``k`` enters as ``x_k = [features_k, u_k / s_u (use_payoffs), actions_k (action_dim)]``,
+    is embedded (``Linear + ReLU``: ``m_k``) and run through a GRU: outputs ``e_k``.
+
+    **Decoder.** It emits ``nu + 1`` outputs ``o_0 ... o_nu`` for the targets ``y = (u_1/s_u ... u_nu/s_u,
+    r_e/s_e)``. Output ``j`` takes the previous target as input (teacher forcing; a learned start token for
+    the first step), so the inputs are payoffs only and **training and inference build them the same way**
+    (the last output, which predicts ``r_e``, takes ``u_nu`` plus a learned "signal" token). A GRU runs over
+    these inputs from a learned initial state: ``d_j``. Attention is content-based: ``score_jk = v^T tanh(W_q
+    q_j + W_k e_k)`` (``attention="additive"``, Bahdanau) or ``(W_q q_j) . (W_k e_k) / sqrt(H)`` (``"dot"``),
+    masked to the valid steps, softmax over ``k``: ``alpha_jk``. Context ``c_j = sum_k alpha_jk value_k``,
+    output ``o_j = MLP([d_j, c_j])`` (linear, so negative targets are reachable). The query of a payoff
+    output is its decoder state, ``q_j = d_j``.
+
+    **The r_e query** (``signal_query``). ``"learned"`` (default): a learned vector, so ``epsilon`` depends on
+    the keys only. As the encoder is causal, the weights of a partial window (the first ``n`` steps) are then
+    exactly the full-window weights restricted to those steps and renormalised: the credit of a step never
+    depends on steps after it, which is what a causal reward rule needs. ``"decoder"``: ``q_nu = d_nu``, the
+    textbook choice (the query then depends on the window length and on the payoff sequence).
+
+    **Faithful credit.** By default (``values="input"``) the values are the per-step embeddings ``m_k`` and the
+    decoder state never sees the encoder: information about step ``k`` can reach the ``r_e`` prediction only
+    through ``alpha_{nu,k}``, so the weights are an attribution, while the keys ``e_k`` still let the relevance
+    of a step depend on what preceded it. ``values="encoder"`` uses ``e_k`` (the textbook seq2seq choice; the
+    recurrent state can then carry a step's content to later positions and blur the credit).
+
+    **Padding.** ``mask`` marks one contiguous run of valid steps (padding on either side); internally the
+    valid steps are moved to the front, so padding side and padding values never matter.
+
+    **Uniform at initialisation.** ``v`` (additive) or ``W_q`` (dot) starts at zero, so a fresh assigner gives
+    ``epsilon = 1 / n_valid`` exactly.
+
+    **Targets.** ``s_u`` and ``s_e`` are running means of ``|u|`` and ``|r_e|`` (updated at each signal;
+    1 before any data): one normalisation, scale-free, robust to sign. The loss per window is
+    ``(1 - w) * mean_valid_j (o_j - u_j/s_u)^2 + w * (o_nu - r_e/s_e)^2`` with ``w = extrinsic_loss_weight``
+    (0.5: the single ``r_e`` term weighs as much as the whole payoff part, which otherwise drowns it).
+
+    :param input_dim: width ``D`` of the per-step features
+    :param nu: window length
+    :param hidden_dim: width ``H`` of embeddings, GRU states and attention
+    :param use_payoffs: feed the normalised payoff of each step to the encoder too
+    :param action_dim: width of per-step action vectors fed to the encoder (0: none)
+    :param attention: ``"additive"`` or ``"dot"``
+    :param values: ``"input"`` or ``"encoder"`` (see above)
+    :param extrinsic_loss_weight: ``w`` in [0, 1]
+    :param signal_query: ``"learned"`` or ``"decoder"`` (see above)
+    """
+
+    payoff_moments: RunningMoments
+    extrinsic_moments: RunningMoments
+
+    def __init__(
+        self,
+        input_dim: int,
+        nu: int = 32,
+        hidden_dim: int = 64,
+        use_payoffs: bool = True,
+        action_dim: int = 0,
+        attention: AttentionKind = "additive",
+        values: ValueSource = "input",
+        extrinsic_loss_weight: float = 0.5,
+        signal_query: SignalQuery = "learned",
+    ) -> None:
+        super().__init__()
+        self.input_dim = check_int("input_dim", input_dim, 1)
+        self.nu = check_int("nu", nu, 1)
+        self.hidden_dim = check_int("hidden_dim", hidden_dim, 1)
+        self.action_dim = check_int("action_dim", action_dim, 0)
+        if attention not in ("additive", "dot"):
+            raise ValueError(f"attention must be 'additive' or 'dot', got {attention!r}")
+        if values not in ("input", "encoder"):
+            raise ValueError(f"values must be 'input' or 'encoder', got {values!r}")
+        if signal_query not in ("learned", "decoder"):
+            raise ValueError(f"signal_query must be 'learned' or 'decoder', got {signal_query!r}")
+        self.attention = attention
+        self.values = values
+        self.signal_query = signal_query
+        self.use_payoffs = bool(use_payoffs)
+        self.extrinsic_loss_weight = check_unit_interval("extrinsic_loss_weight", extrinsic_loss_weight)
+        h = self.hidden_dim
+        enc_in = self.input_dim + int(self.use_payoffs) + self.action_dim
+        self.embed = nn.Sequential(nn.Linear(enc_in, h), nn.ReLU())
+        self.encoder = nn.GRU(h, h, batch_first=True)
+        self.target_embed = nn.Sequential(nn.Linear(1, h), nn.ReLU())
+        self.start_token = nn.Parameter(0.1 * th.randn(h))
+        self.signal_token = nn.Parameter(0.1 * th.randn(h))
+        self.signal_query_vector = nn.Parameter(th.randn(h))
+        self.decoder_h0 = nn.Parameter(th.zeros(h))
+        self.decoder = nn.GRU(h, h, batch_first=True)
+        self.query = nn.Linear(h, h, bias=False)
+        self.key = nn.Linear(h, h, bias=attention == "additive")
+        if attention == "additive":
+            self.score = nn.Linear(h, 1, bias=False)
+            nn.init.zeros_(self.score.weight)
+        else:
+            nn.init.zeros_(self.query.weight)
+        self.head = nn.Sequential(nn.Linear(2 * h, h), nn.ReLU(), nn.Linear(h, 1))
+        self.payoff_moments = RunningMoments()
+        self.extrinsic_moments = RunningMoments()
+        self.last_entropy = math.nan
+
+    @property
+    def device(self) -> th.device:
+        """The device of the parameters."""
+        return next(self.parameters()).device
+
+    # --- input checks -------------------------------------------------------------------------------------
+    def _prepare(
+        self,
+        features: np.ndarray | th.Tensor,
+        payoffs: np.ndarray | th.Tensor,
+        actions: np.ndarray | th.Tensor | None,
+        mask: np.ndarray | th.Tensor | None,
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor | None, th.Tensor]:
+        feats = th.as_tensor(features, dtype=th.float32, device=self.device)
+        if feats.dim() != 3 or feats.shape[1] != self.nu or feats.shape[2] != self.input_dim:
+            raise ValueError(
+                f"features must have shape (batch, nu={self.nu}, input_dim={self.input_dim}), "
+                f"got {tuple(feats.shape)}"
+            )
+        pay = th.as_tensor(payoffs, dtype=th.float32, device=self.device)
+        if tuple(pay.shape) != tuple(feats.shape[:2]):
+            raise ValueError(f"payoffs must have shape {tuple(feats.shape[:2])}, got {tuple(pay.shape)}")
+        check_finite_tensor("features", feats, "AttentionCreditAssigner")
+        check_finite_tensor("payoffs", pay, "AttentionCreditAssigner")
+        act = None
+        if self.action_dim > 0:
+            if actions is None:
+                raise ValueError(f"actions of width action_dim={self.action_dim} are required")
+            act = th.as_tensor(actions, dtype=th.float32, device=self.device)
+            if tuple(act.shape) != (*feats.shape[:2], self.action_dim):
+                raise ValueError(
+                    f"actions must have shape {(*feats.shape[:2], self.action_dim)}, got {tuple(act.shape)}"
+                )
+            check_finite_tensor("actions", act, "AttentionCreditAssigner")
+        elif actions is not None:
+            raise ValueError("actions given but the assigner was built with action_dim=0")
+        if mask is None:
+            valid = th.ones(feats.shape[:2], dtype=th.bool, device=self.device)
+        else:
+            valid = th.as_tensor(mask, dtype=th.bool, device=self.device)
+            if tuple(valid.shape) != tuple(feats.shape[:2]):
+                raise ValueError(f"mask must have shape {tuple(feats.shape[:2])}, got {tuple(valid.shape)}")
+            if not bool(valid.any(dim=1).all()):
+                raise ValueError("every window needs at least one valid step (mask row all False)")
+        return feats, pay, act, valid
+
+    # --- model --------------------------------------------------------------------------------------------
+    def _run(
+        self, feats: th.Tensor, pay: th.Tensor, act: th.Tensor | None, valid: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """
+        :return: outputs ``(B, nu + 1)`` (output ``p < nu`` predicts the payoff at position ``p``, the last one
+            ``r_e``; 0 on padding), attention ``(B, nu + 1, nu)`` (same rows; padding rows 0), normalised payoffs
+            ``(B, nu)``, all in the caller's positions.
+        """
+        batch, length = pay.shape
+        n_valid = valid.sum(dim=1)
+        first_valid = valid.to(th.int64).argmax(dim=1)
+        positions = th.arange(length, device=pay.device).unsqueeze(0)
+        contiguous = (positions >= first_valid[:, None]) & (positions < (first_valid + n_valid)[:, None])
+        if not bool((contiguous == valid).all()):
+            raise ValueError("mask must mark one contiguous run of valid steps per window")
+        # Work in a frame where the valid steps come first. Both GRUs are causal, so a window of n steps then
+        # gives exactly the keys and values of the first n steps of a longer window; with the learned r_e
+        # query, a partial window's credit is the full-window credit restricted to its steps, renormalised.
+        perm = (first_valid[:, None] + positions) % length
+        inv = (positions - first_valid[:, None]) % length
+        left_valid = positions < n_valid[:, None]
+        u_orig = th.where(valid, pay / self.payoff_moments.abs_scale(), th.zeros_like(pay))
+        u = th.gather(u_orig, 1, perm)
+        parts = [th.gather(feats, 1, perm[..., None].expand_as(feats))]
+        if self.use_payoffs:
+            parts.append(u.unsqueeze(-1))
+        if act is not None:
+            parts.append(th.gather(act, 1, perm[..., None].expand_as(act)))
+        embedded = self.embed(th.cat(parts, dim=-1))
+        encoded, _ = self.encoder(embedded)
+        # Decoder input j is target j - 1 (teacher forcing), the learned start token for j = 0. The output at
+        # j = n predicts r_e, a different quantity: its input also gets a learned signal token, so that its
+        # query can differ from those of the payoff outputs.
+        previous = self.target_embed(th.cat([th.zeros(batch, 1, device=u.device), u], dim=1).unsqueeze(-1))
+        out_positions = th.arange(length + 1, device=u.device).unsqueeze(0)
+        dec_in = th.where((out_positions == 0).unsqueeze(-1), self.start_token, previous)
+        is_signal = (out_positions == n_valid[:, None]).unsqueeze(-1).to(dec_in.dtype)
+        dec_in = dec_in + is_signal * self.signal_token
+        h0 = self.decoder_h0.expand(1, batch, -1).contiguous()
+        decoded, _ = self.decoder(dec_in, h0)
+        keys = self.key(encoded)
+        queries = self.query(decoded)
+        if self.signal_query == "learned":
+            queries = th.where(is_signal.bool(), self.query(self.signal_query_vector), queries)
+        if self.attention == "additive":
+            scores = self.score(th.tanh(queries.unsqueeze(2) + keys.unsqueeze(1))).squeeze(-1)
+        else:
+            scores = queries @ keys.transpose(1, 2) / math.sqrt(self.hidden_dim)
+        scores = scores.masked_fill(~left_valid.unsqueeze(1), float("-inf"))
+        attention = th.softmax(scores, dim=-1)
+        values = embedded if self.values == "input" else encoded
+        context = attention @ values
+        out_left = self.head(th.cat([decoded, context], dim=-1)).squeeze(-1)
+        # Back to the caller's positions: payoff outputs/rows at inv, the r_e output/row at index n.
+        last = n_valid[:, None]
+        signal_out = th.gather(out_left, 1, last)
+        signal_att = th.gather(attention, 1, last[..., None].expand(batch, 1, length))
+        payoff_out = th.gather(out_left[:, :length], 1, inv) * valid
+        payoff_att = th.gather(attention[:, :length], 1, inv[..., None].expand(batch, length, length))
+        payoff_att = payoff_att * valid.unsqueeze(-1)
+        att_all = th.cat([payoff_att, signal_att], dim=1)
+        att_all = th.gather(att_all, 2, inv.unsqueeze(1).expand(batch, length + 1, length))
+        return th.cat([payoff_out, signal_out], dim=1), att_all, u_orig
+
+    def forward(
+        self,
+        features: np.ndarray | th.Tensor,
+        payoffs: np.ndarray | th.Tensor,
+        actions: np.ndarray | th.Tensor | None = None,
+        mask: np.ndarray | th.Tensor | None = None,
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """
+        :param features: ``(B, nu, input_dim)``
+        :param payoffs: ``(B, nu)`` raw immediate payoffs
+        :param actions: ``(B, nu, action_dim)`` when ``action_dim > 0``
+        :param mask: ``(B, nu)`` bool, True for real steps (default: all)
+        :return: decoder outputs ``(B, nu + 1)`` (normalised units) and attention ``(B, nu + 1, nu)``
+        """
+        outputs, attention, _ = self._run(*self._prepare(features, payoffs, actions, mask))
+        return outputs, attention
+
+    def weights(
+        self,
+        features: np.ndarray | th.Tensor,
+        payoffs: np.ndarray | th.Tensor,
+        actions: np.ndarray | th.Tensor | None = None,
+        mask: np.ndarray | th.Tensor | None = None,
+    ) -> th.Tensor:
+        """
+        Credit weights ``epsilon``: the attention of the last output (the ``r_e`` prediction) over the steps.
+
+        :return: ``(B, nu)``, rows sum to 1, zero on masked steps
+        """
+        return self.forward(features, payoffs, actions, mask)[1][:, -1, :]
+
+    def credit_multipliers(
+        self,
+        features: np.ndarray | th.Tensor,
+        payoffs: np.ndarray | th.Tensor,
+        actions: np.ndarray | th.Tensor | None = None,
+        mask: np.ndarray | th.Tensor | None = None,
+    ) -> th.Tensor:
+        """
+        ``n_valid * epsilon``: per-step multipliers of the payoffs whose mean over the valid steps is 1 (uniform
+        attention leaves payoffs unchanged). Pass these as ``epsilon`` to ``CuriosityModule.intrinsic_reward``.
+
+        :return: ``(B, nu)``
+        """
+        feats, pay, act, valid = self._prepare(features, payoffs, actions, mask)
+        attention = self._run(feats, pay, act, valid)[1][:, -1, :]
+        return attention * valid.sum(dim=1, keepdim=True).to(attention.dtype)
+
+    @staticmethod
+    def attention_entropy(epsilon: th.Tensor) -> th.Tensor:
+        """
+        :param epsilon: ``(B, nu)`` weights (rows sum to 1)
+        :return: ``(B,)`` entropy in nats (``log(n_valid)`` for uniform weights, 0 for a one-hot)
+        """
+        safe = epsilon.clamp_min(1e-12)
+        return -(epsilon * safe.log()).sum(dim=-1)
+
+    def _loss_from(
+        self, feats: th.Tensor, pay: th.Tensor, act: th.Tensor | None, valid: th.Tensor, extrinsic: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor]:
+        outputs, attention, u = self._run(feats, pay, act, valid)
+        valid_f = valid.to(outputs.dtype)
+        payoff_error = ((outputs[:, :-1] - u).pow(2) * valid_f).sum(dim=1) / valid_f.sum(dim=1)
+        target = extrinsic / self.extrinsic_moments.abs_scale()
+        extrinsic_error = (outputs[:, -1] - target).pow(2)
+        w = self.extrinsic_loss_weight
+        loss = ((1.0 - w) * payoff_error + w * extrinsic_error).mean()
+        return loss, attention[:, -1, :]
+
+    def _extrinsic(self, extrinsic: np.ndarray | th.Tensor, batch: int) -> th.Tensor:
+        ext = th.as_tensor(extrinsic, dtype=th.float32, device=self.device).reshape(-1)
+        if ext.shape[0] != batch:
+            raise ValueError(f"extrinsic must have shape ({batch},), got {tuple(ext.shape)}")
+        if bool(th.isinf(ext).any()):
+            raise ValueError("AttentionCreditAssigner: extrinsic rewards contain inf")
+        return ext
+
+    def loss(
+        self,
+        features: np.ndarray | th.Tensor,
+        payoffs: np.ndarray | th.Tensor,
+        extrinsic: np.ndarray | th.Tensor,
+        actions: np.ndarray | th.Tensor | None = None,
+        mask: np.ndarray | th.Tensor | None = None,
+    ) -> th.Tensor:
+        """
+        MSE over the target sequence ``(u_1 ... u_nu, r_e)`` (weights in the class docstring).
+
+        :param features: ``(B, nu, input_dim)``
+        :param payoffs: ``(B, nu)``
+        :param extrinsic: ``(B,)`` the signal ``r_e`` ending each window (must be finite)
+        :param actions: ``(B, nu, action_dim)`` when ``action_dim > 0``
+        :param mask: ``(B, nu)`` valid steps
+        :return: scalar loss
+        """
+        feats, pay, act, valid = self._prepare(features, payoffs, actions, mask)
+        ext = self._extrinsic(extrinsic, feats.shape[0])
+        check_finite_tensor("extrinsic rewards", ext, "AttentionCreditAssigner")
+        return self._loss_from(feats, pay, act, valid, ext)[0]
+
+    @th.no_grad()
+    def update_statistics(
+        self,
+        payoffs: np.ndarray | th.Tensor,
+        extrinsic: np.ndarray | th.Tensor,
+        mask: np.ndarray | th.Tensor | None = None,
+    ) -> None:
+        """
+        Add the valid payoffs and the signals of new windows to the running scales ``s_u``, ``s_e``.
+
+        :param payoffs: ``(B, nu)``
+        :param extrinsic: ``(B,)`` finite signals
+        :param mask: ``(B, nu)`` valid steps (default: all)
+        """
+        pay = th.as_tensor(payoffs).detach().to("cpu", th.float64)
+        ext = th.as_tensor(extrinsic).detach().to("cpu", th.float64).reshape(-1)
+        check_finite_tensor("payoffs", pay, "AttentionCreditAssigner")
+        check_finite_tensor("extrinsic rewards", ext, "AttentionCreditAssigner")
+        valid = th.ones_like(pay, dtype=th.bool) if mask is None else th.as_tensor(mask).to("cpu", th.bool)
+        self.payoff_moments.update(pay[valid])
+        self.extrinsic_moments.update(ext)
+
+    def train_on_signal(
+        self,
+        features: np.ndarray | th.Tensor,
+        payoffs: np.ndarray | th.Tensor,
+        extrinsic: np.ndarray | th.Tensor,
+        optimizer: th.optim.Optimizer,
+        n_updates: int = 1,
+        actions: np.ndarray | th.Tensor | None = None,
+        mask: np.ndarray | th.Tensor | None = None,
+        update_stats: bool = True,
+        max_grad_norm: float | None = 1.0,
+    ) -> float:
+        """
+        Train on windows that end with an extrinsic signal. Rows whose signal is NaN (no signal) are dropped;
+        if none is left nothing changes (parameters and statistics) and NaN is returned.
+
+        :param features: ``(B, nu, input_dim)``
+        :param payoffs: ``(B, nu)``
+        :param extrinsic: ``(B,)`` signals (NaN = none)
+        :param optimizer: optimiser over this module's parameters
+        :param n_updates: gradient steps
+        :param actions: ``(B, nu, action_dim)`` when ``action_dim > 0``
+        :param mask: ``(B, nu)`` valid steps
+        :param update_stats: add these windows to the running target scales first
+        :param max_grad_norm: gradient clipping (None: off)
+        :return: the loss of the last gradient step (NaN if no row carried a signal)
+        """
+        check_int("n_updates", n_updates, 1)
+        feats, pay, act, valid = self._prepare(features, payoffs, actions, mask)
+        ext = self._extrinsic(extrinsic, feats.shape[0])
+        keep = ~th.isnan(ext)
+        if not bool(keep.any()):
+            return math.nan
+        feats, pay, valid, ext = feats[keep], pay[keep], valid[keep], ext[keep]
+        act = act[keep] if act is not None else None
+        if update_stats:
+            self.update_statistics(pay.cpu(), ext.cpu(), valid.cpu())
+        self.train()
+        loss_value = math.nan
+        for _ in range(n_updates):
+            loss, epsilon = self._loss_from(feats, pay, act, valid, ext)
+            if not bool(th.isfinite(loss)):
+                raise RuntimeError(
+                    "credit assignment loss is NaN/inf (check the learning rate and input scales)"
+                )
+            optimizer.zero_grad()
+            loss.backward()
+            if max_grad_norm is not None:
+                nn.utils.clip_grad_norm_(self.parameters(), max_grad_norm)
+            optimizer.step()
+            loss_value = float(loss.detach())
+            self.last_entropy = float(self.attention_entropy(epsilon.detach()).mean())
+        return loss_value
+
+
+class _SignalBuffer:
+    """Ring buffer of past windows that ended with a signal (replayed alongside new signals)."""
+
+    def __init__(self, capacity: int, nu: int, dim: int) -> None:
+        self.capacity = capacity
+        self.features = np.zeros((capacity, nu, dim), dtype=np.float32)
+        self.payoffs = np.zeros((capacity, nu), dtype=np.float32)
+        self.mask = np.zeros((capacity, nu), dtype=bool)
+        self.extrinsic = np.zeros(capacity, dtype=np.float32)
+        self.pos = 0
+        self.size = 0
+
+    def add(self, features: np.ndarray, payoffs: np.ndarray, mask: np.ndarray, extrinsic: np.ndarray) -> None:
+        for i in range(len(extrinsic)):
+            self.features[self.pos] = features[i]
+            self.payoffs[self.pos] = payoffs[i]
+            self.mask[self.pos] = mask[i]
+            self.extrinsic[self.pos] = extrinsic[i]
+            self.pos = (self.pos + 1) % self.capacity
+            self.size = min(self.size + 1, self.capacity)
+
+
+class CreditAssignmentReward(VecEnvWrapper):
+    """
+    Returns credit-weighted payoffs to any SB3 algorithm, with an :class:`AttentionCreditAssigner` trained on
+    the extrinsic signals ``info[extrinsic_key]`` (default ``"extrinsic_reward"``).
+
+    Per env it keeps a window of the last ``nu`` steps: the post-decision observation (flattened, or through
+    ``features_extractor``) followed by the encoded action (``include_actions``), and the payoff ``u`` (the
+    wrapped env's reward). When a signal arrives for an env (and ``training``), the assigner trains on that
+    window (plus up to ``batch_size - 1`` earlier signal windows replayed from a buffer); between signals it only
+    infers.
+
+    **Reward rule** at step ``t`` (window ending at ``t``, ``n`` valid steps, ``epsilon`` its credit weights)::
+
+        r_t = n * epsilon_t * u_t + extrinsic_weight * r_e   (the r_e term only at a signal step)
+
+    where ``epsilon_t`` is the weight of the newest step, the one whose payoff is being returned. It is causal:
+    rewards of earlier steps were already handed to the algorithm and a wrapper cannot rewrite them, so each
+    payoff gets its credit once, from the window that ends at it. ``n * epsilon`` has mean 1 over the window,
+    so uniform attention (a fresh assigner is exactly uniform) returns ``u`` unchanged. ``extrinsic_weight``
+    defaults to 0: as in the paper's DRA agent the long-term signal acts only through ``epsilon``; set 1 to
+    also hand the sparse signal to the learner at the step it arrives.
+
+    VecNormalize-style API: ``training``, ``save``/``load``/``set_venv``, ``get_original_reward()``,
+    ``info["env_reward"]`` (set if absent), ``info["credit_weight"] = n * epsilon_t``; the signal is left in
+    ``info``. Put ``VecMonitor`` below this wrapper so ``rollout/ep_rew_mean`` stays the env return.
+
+    :param venv: the vectorized environment (``Box`` observations, ``Box``/``Discrete`` actions)
+    :param nu: window length (>= 1)
+    :param training: train the assigner and update its statistics at signals
+    :param hidden_dim: width of the assigner
+    :param learning_rate: Adam learning rate (> 0)
+    :param n_updates: gradient steps per signal
+    :param batch_size: windows per gradient step (new signals + replayed ones)
+    :param signal_buffer_size: past signal windows kept for replay (0: train on the new windows only)
+    :param include_actions: append the encoded action to each step's features
+    :param extrinsic_weight: weight of the raw signal added to the reward at the signal step (>= 0)
+    :param reset_window_on_done: start a new window when an episode ends
+    :param attention: ``"additive"`` or ``"dot"``
+    :param values: ``"input"`` or ``"encoder"`` (see :class:`AttentionCreditAssigner`)
+    :param extrinsic_loss_weight: weight of the ``r_e`` term in the assigner loss
+    :param signal_query: ``"learned"`` or ``"decoder"`` (see :class:`AttentionCreditAssigner`)
+    :param features_extractor: optional module mapping ``(B, *obs_shape)`` to ``(B, features_dim)``, trained
+        jointly with the assigner
+    :param max_grad_norm: gradient clipping (None: off)
+    :param extrinsic_key: the info key carrying the signal
+    :param seed: seed for initialisation and replay sampling (the global torch RNG is not touched)
+    :param device: torch device
+    """
+
+    def __init__(
+        self,
+        venv: VecEnv,
+        nu: int = 32,
+        training: bool = True,
+        hidden_dim: int = 64,
+        learning_rate: float = 1e-3,
+        n_updates: int = 4,
+        batch_size: int = 32,
+        signal_buffer_size: int = 1000,
+        include_actions: bool = True,
+        extrinsic_weight: float = 0.0,
+        reset_window_on_done: bool = True,
+        attention: AttentionKind = "additive",
+        values: ValueSource = "input",
+        extrinsic_loss_weight: float = 0.5,
+        signal_query: SignalQuery = "learned",
+        features_extractor: nn.Module | None = None,
+        max_grad_norm: float | None = 1.0,
+        extrinsic_key: str = "extrinsic_reward",
+        seed: int | None = None,
+        device: th.device | str = "auto",
+    ) -> None:
+        VecEnvWrapper.__init__(self, venv)
+        if not isinstance(self.observation_space, spaces.Box):
+            raise TypeError(
+                f"CreditAssignmentReward needs a Box observation space, got {self.observation_space}"
+            )
+        self.nu = check_int("nu", nu, 1)
+        self.learning_rate = check_positive("learning_rate", learning_rate)
+        self.n_updates = check_int("n_updates", n_updates, 1)
+        self.batch_size = check_int("batch_size", batch_size, 1)
+        self.signal_buffer_size = check_int("signal_buffer_size", signal_buffer_size, 0)
+        self.extrinsic_weight = check_positive("extrinsic_weight", extrinsic_weight, allow_zero=True)
+        if max_grad_norm is not None:
+            check_positive("max_grad_norm", max_grad_norm)
+        self.max_grad_norm = max_grad_norm
+        self.training = training
+        self.include_actions = bool(include_actions)
+        self.reset_window_on_done = bool(reset_window_on_done)
+        self.extrinsic_key = extrinsic_key
+        self.device = get_device(device)
+        self.obs_shape = tuple(int(s) for s in self.observation_space.shape)
+        self.obs_dim = int(np.prod(self.obs_shape))
+        self.action_encoder = ActionEncoder(self.action_space)
+        act_dim = self.action_encoder.dim if self.include_actions else 0
+        self.entry_dim = self.obs_dim + act_dim
+        with th.random.fork_rng(devices=[]):
+            if seed is not None:
+                th.manual_seed(seed)
+            if features_extractor is not None:
+                if not isinstance(features_extractor, nn.Module):
+                    raise TypeError(
+                        f"features_extractor must be an nn.Module, got {type(features_extractor)}"
+                    )
+                feat_dim = int(getattr(features_extractor, "features_dim", 0))
+                if feat_dim < 1:
+                    raise ValueError("features_extractor must expose a positive `features_dim` attribute")
+            else:
+                feat_dim = self.obs_dim
+            self.features_extractor = features_extractor
+            self.assigner = AttentionCreditAssigner(
+                feat_dim + act_dim,
+                nu=self.nu,
+                hidden_dim=hidden_dim,
+                attention=attention,
+                values=values,
+                extrinsic_loss_weight=extrinsic_loss_weight,
+                signal_query=signal_query,
+            )
+        self.assigner.to(self.device)
+        params = list(self.assigner.parameters())
+        if self.features_extractor is not None:
+            self.features_extractor.to(self.device)
+            params += list(self.features_extractor.parameters())
+        self.optimizer = th.optim.Adam(params, lr=self.learning_rate)
+        self.signal_buffer = _SignalBuffer(max(self.signal_buffer_size, 1), self.nu, self.entry_dim)
+        self.rng = np.random.default_rng(seed)
+        self.n_signals = 0
+        self.last_loss = math.nan
+        self._reset_runtime()
+
+    def _reset_runtime(self) -> None:
+        self.window = RollingWindow(self.num_envs, self.nu, self.entry_dim)
+        self._actions: np.ndarray | None = None
+        self.old_reward = np.zeros(self.num_envs, dtype=np.float64)
+
+    # --- persistence --------------------------------------------------------------------------------------
+    def __getstate__(self) -> dict[str, Any]:
+        """State for pickling, without ``venv`` nor the per-env windows."""
+        state = self.__dict__.copy()
+        del state["venv"]
+        del state["class_attributes"]
+        for key in ("window", "_actions"):
+            state.pop(key, None)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Restore a pickled state; call :meth:`set_venv` before use."""
+        self.__dict__.update(state)
+        self.venv = None  # type: ignore[assignment]
+
+    def set_venv(self, venv: VecEnv) -> None:
+        """
+        Set the VecEnv to wrap after unpickling (windows start empty).
+
+        :param venv: a VecEnv with the same observation and action spaces
+        """
+        if self.venv is not None:
+            raise ValueError("Trying to set venv of an already initialised CreditAssignmentReward wrapper.")
+        utils.check_shape_equal(self.observation_space, venv.observation_space)
+        if venv.action_space != self.action_space:
+            raise ValueError(
+                f"action space mismatch: saved {self.action_space}, new venv {venv.action_space}"
+            )
+        self.venv = venv
+        self.num_envs = venv.num_envs
+        self.class_attributes = dict(inspect.getmembers(self.__class__))
+        self.render_mode = venv.render_mode
+        self._reset_runtime()
+
+    def save(self, save_path: str) -> None:
+        """
+        Pickle the wrapper (assigner, extractor, optimiser, statistics, signal buffer, settings).
+
+        :param save_path: file to write
+        """
+        with open(save_path, "wb") as file_handler:
+            pickle.dump(self, file_handler)
+
+    @staticmethod
+    def load(load_path: str, venv: VecEnv, device: th.device | str | None = None) -> CreditAssignmentReward:
+        """
+        Load a saved wrapper and wrap ``venv`` with it.
+
+        :param load_path: file written by :meth:`save`
+        :param venv: the VecEnv to wrap
+        :param device: move the modules to this device (default: keep)
+        :return: the wrapper
+        """
+        with open(load_path, "rb") as file_handler:
+            wrapper = pickle.load(file_handler)
+        if not isinstance(wrapper, CreditAssignmentReward):
+            raise TypeError(f"{load_path} does not hold a CreditAssignmentReward, got {type(wrapper)}")
+        if device is not None:
+            wrapper.device = get_device(device)
+            wrapper.assigner.to(wrapper.device)
+            if wrapper.features_extractor is not None:
+                wrapper.features_extractor.to(wrapper.device)
+        wrapper.set_venv(venv)
+        return wrapper
+
+    # --- featurisation ------------------------------------------------------------------------------------
+    def featurize(self, entries: np.ndarray | th.Tensor) -> th.Tensor:
+        """
+        Turn stored window entries ``(B, nu, obs_dim + action part)`` into assigner features.
+
+        :param entries: raw window entries
+        :return: ``(B, nu, assigner.input_dim)``
+        """
+        tensor = th.as_tensor(entries, dtype=th.float32, device=self.device)
+        if self.features_extractor is None:
+            return tensor
+        batch, length = tensor.shape[:2]
+        obs = tensor[..., : self.obs_dim].reshape(batch * length, *self.obs_shape)
+        feats = self.features_extractor(obs).reshape(batch, length, -1)
+        return th.cat([feats, tensor[..., self.obs_dim :]], dim=-1)
+
+    def _entries(self, next_obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        flat = np.asarray(next_obs, dtype=np.float32).reshape(self.num_envs, -1)
+        if not self.include_actions:
+            return flat
+        encoded = self.action_encoder.encode(actions).numpy()
+        return np.concatenate([flat, encoded], axis=1)
+
+    # --- stepping -----------------------------------------------------------------------------------------
+    def get_original_reward(self) -> np.ndarray:
+        """:return: the wrapped env's rewards of the most recent step."""
+        return self.old_reward.copy()
+
+    def reset(self) -> VecEnvObs:
+        """Reset all envs and start empty windows."""
+        obs = self.venv.reset()
+        if not isinstance(obs, np.ndarray):
+            raise TypeError("CreditAssignmentReward supports array observations only (no Dict spaces)")
+        check_finite_array("observations", obs, "CreditAssignmentReward")
+        self.window.clear()
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        """Record the actions (part of each window step), then pass them on."""
+        check_finite_array("actions", np.asarray(actions, dtype=np.float64), "CreditAssignmentReward")
+        self._actions = np.array(actions, copy=True)
+        self.venv.step_async(actions)
+
+    def _signals(self, infos: list[dict[str, Any]]) -> np.ndarray:
+        signals = np.full(self.num_envs, np.nan)
+        for i, info in enumerate(infos):
+            value = info.get(self.extrinsic_key)
+            if value is None:
+                continue
+            value = float(value)
+            if math.isinf(value):
+                raise ValueError(
+                    f"CreditAssignmentReward: info[{self.extrinsic_key!r}] of env {i} is {value}"
+                )
+            signals[i] = value
+        return signals
+
+    def step_wait(self) -> VecEnvStepReturn:
+        """Step the envs; train at signals (if ``training``); return credit-weighted payoffs."""
+        obs, rewards, dones, infos = self.venv.step_wait()
+        if self._actions is None:
+            raise RuntimeError("CreditAssignmentReward.step_wait called before step_async()")
+        if not isinstance(obs, np.ndarray):
+            raise TypeError("CreditAssignmentReward supports array observations only (no Dict spaces)")
+        raw = np.asarray(rewards, dtype=np.float64).reshape(self.num_envs)
+        check_finite_array("env rewards", raw, "CreditAssignmentReward")
+        check_finite_array("observations", obs, "CreditAssignmentReward")
+        next_obs = np.array(obs, dtype=np.float32, copy=True)
+        for done_env in np.flatnonzero(dones):
+            terminal = infos[done_env].get("terminal_observation")
+            if terminal is None:
+                warnings.warn(f"env {done_env} is done but info has no 'terminal_observation'", stacklevel=2)
+            else:
+                next_obs[done_env] = np.asarray(terminal, dtype=np.float32)
+        check_finite_array("terminal observations", next_obs, "CreditAssignmentReward")
+        self.window.push(self._entries(next_obs, self._actions), raw)
+        signals = self._signals(infos)
+        has_signal = ~np.isnan(signals)
+        if self.training and has_signal.any():
+            self._train(np.flatnonzero(has_signal), signals)
+        credit = self.current_credit()
+        new_rewards = credit * raw + self.extrinsic_weight * np.where(has_signal, signals, 0.0)
+        for i, info in enumerate(infos):
+            info.setdefault("env_reward", float(raw[i]))
+            info["credit_weight"] = float(credit[i])
+        if self.reset_window_on_done:
+            for done_env in np.flatnonzero(dones):
+                self.window.clear(int(done_env))
+        self.old_reward = raw
+        return obs, new_rewards.astype(np.float32), dones, infos
+
+    def current_credit(self) -> np.ndarray:
+        """:return: ``n_valid * epsilon_newest`` for every env's current window, ``(n_envs,)``."""
+        self.assigner.eval()
+        with th.no_grad():
+            feats = self.featurize(self.window.features)
+            epsilon = self.assigner.weights(feats, self.window.payoffs, mask=self.window.mask)
+        return epsilon[:, -1].cpu().numpy().astype(np.float64) * self.window.n_valid
+
+    def _train(self, envs: np.ndarray, signals: np.ndarray) -> None:
+        features = self.window.features[envs].copy()
+        payoffs = self.window.payoffs[envs].copy()
+        mask = self.window.mask[envs]
+        extrinsic = signals[envs].astype(np.float32)
+        self.assigner.update_statistics(payoffs, extrinsic, mask)
+        n_replay = min(self.batch_size - len(envs), self.signal_buffer.size) if self.signal_buffer_size else 0
+        if self.features_extractor is not None:
+            self.features_extractor.train()
+        for _ in range(self.n_updates):
+            if n_replay > 0:
+                idx = self.rng.integers(0, self.signal_buffer.size, size=n_replay)
+                batch_f = np.concatenate([features, self.signal_buffer.features[idx]])
+                batch_p = np.concatenate([payoffs, self.signal_buffer.payoffs[idx]])
+                batch_m = np.concatenate([mask, self.signal_buffer.mask[idx]])
+                batch_e = np.concatenate([extrinsic, self.signal_buffer.extrinsic[idx]])
+            else:
+                batch_f, batch_p, batch_m, batch_e = features, payoffs, mask, extrinsic
+            self.last_loss = self.assigner.train_on_signal(
+                self.featurize(batch_f),
+                batch_p,
+                batch_e,
+                self.optimizer,
+                n_updates=1,
+                mask=batch_m,
+                update_stats=False,
+                max_grad_norm=self.max_grad_norm,
+            )
+        if self.signal_buffer_size:
+            self.signal_buffer.add(features, payoffs, mask, extrinsic)
+        self.n_signals += len(envs)

@@ -1,0 +1,1020 @@
+"""DRACO2: the paper's long-term learning bidder as a Stable-Baselines3 on-policy algorithm.
+
+Tan, Khalili, Karl, "Learning to Bid Long-Term: Multi-Agent Reinforcement Learning with Long-Term and Sparse
+Reward in Repeated Auction Games" (AAAI-22 RL4Games workshop, arXiv 2204.02268), section "Proposed Solution".
+See ``docs/draco2.md`` for the design decisions and for where this implementation follows the paper, follows
+the original code, or differs from both.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Callable
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import RolloutBuffer
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+from stable_baselines3.common.policies import ActorCriticPolicy, BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import explained_variance, obs_as_tensor
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize
+from torch import nn
+from torch.nn import functional as F
+
+from sb3_draco.common.average_reward import AverageRewardEstimator
+from sb3_draco.common.credit_assignment import AttentionCreditAssigner
+from sb3_draco.common.curiosity import CuriosityModule
+from sb3_draco.common.fsp import FSP_CORRECTIONS, FSPMixer, FSPModule, correct_advantages, make_eta_schedule
+from sb3_draco.common.nan_guard import check_finite, check_finite_losses, check_vec_step
+from sb3_draco.common.sequence_buffer import ActionEncoder
+from sb3_draco.draco2.buffers import DracoRolloutBuffer
+from sb3_draco.draco2.policies import DracoPolicy, MlpPolicy
+
+__all__ = ["DRACO2", "VARIANTS", "RunningScale", "credit_windows"]
+
+SelfDRACO2 = TypeVar("SelfDRACO2", bound="DRACO2")
+
+#: The paper's three learners.
+VARIANTS = ("sht", "cur", "dra")
+#: ``extrinsic_weight=None`` resolves to these (see docs/draco2.md, "Extrinsic signal").
+DEFAULT_EXTRINSIC_WEIGHT = {"sht": 0.0, "cur": 1.0, "dra": 0.0}
+
+
+class RunningScale:
+    """
+    Cumulative root mean square of a stream of numbers: a unit for money-valued payoffs.
+
+    The RMS is used, not the std, because it is defined from the first sample on (a sparse signal may have
+    been seen only once) and it does not vanish when the payoff is constant. Below ``floor`` the scale is 1.
+
+    :param floor: smallest scale used
+    """
+
+    def __init__(self, floor: float = 1e-8) -> None:
+        self.floor = floor
+        self.mean_square = 0.0
+        self.count = 0
+
+    def update(self, values: np.ndarray) -> None:
+        """
+        :param values: finite values, any shape
+        """
+        flat = np.asarray(values, dtype=np.float64).reshape(-1)
+        if flat.size == 0:
+            return
+        total = self.count + flat.size
+        self.mean_square += (float(np.mean(flat**2)) - self.mean_square) * flat.size / total
+        self.count = total
+
+    @property
+    def scale(self) -> float:
+        """The current scale (1 before any data or when the RMS is below ``floor``)."""
+        rms = math.sqrt(self.mean_square)
+        return rms if rms > self.floor else 1.0
+
+
+class _CreditReplay(nn.Module):
+    """
+    Ring buffer of past windows that ended with an extrinsic signal: raw observations (re-featurised with the
+    current shared extractor when replayed), encoded actions, scaled payoffs, validity mask and the signal.
+    Kept as torch buffers so that ``model.save`` stores it through ``state_dict``.
+    """
+
+    observations: th.Tensor
+    actions: th.Tensor
+    payoffs: th.Tensor
+    mask: th.Tensor
+    extrinsic: th.Tensor
+    pos: th.Tensor
+    size: th.Tensor
+
+    def __init__(self, capacity: int, nu: int, obs_shape: tuple[int, ...], action_dim: int) -> None:
+        super().__init__()
+        self.capacity = capacity
+        self.register_buffer("observations", th.zeros((capacity, nu, *obs_shape)))
+        self.register_buffer("actions", th.zeros((capacity, nu, action_dim)))
+        self.register_buffer("payoffs", th.zeros((capacity, nu)))
+        self.register_buffer("mask", th.zeros((capacity, nu), dtype=th.bool))
+        self.register_buffer("extrinsic", th.zeros(capacity))
+        self.register_buffer("pos", th.zeros((), dtype=th.long))
+        self.register_buffer("size", th.zeros((), dtype=th.long))
+
+    def add(
+        self, obs: th.Tensor, actions: th.Tensor, payoffs: th.Tensor, mask: th.Tensor, extrinsic: th.Tensor
+    ) -> None:
+        n = obs.shape[0]
+        if self.capacity == 0 or n == 0:
+            return
+        idx = (int(self.pos) + th.arange(n)) % self.capacity
+        # With more new windows than slots the latest ones win, as sequential insertion would give.
+        keep = slice(max(0, n - self.capacity), n)
+        idx = idx[keep]
+        self.observations[idx] = obs[keep].to(self.observations)
+        self.actions[idx] = actions[keep].to(self.actions)
+        self.payoffs[idx] = payoffs[keep].to(self.payoffs)
+        self.mask[idx] = mask[keep].to(th.bool)
+        self.extrinsic[idx] = extrinsic[keep].to(self.extrinsic)
+        self.pos.fill_((int(self.pos) + n) % self.capacity)
+        self.size.fill_(min(int(self.size) + n, self.capacity))
+
+
+def credit_windows(
+    valid: np.ndarray, episode_ends: np.ndarray, n_steps: int, nu: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Index and validity of the credit-assignment window of each step of a rollout.
+
+    The timeline of each env is the last ``nu - 1`` steps of the previous rollout followed by the ``n_steps``
+    of this one, so step ``t`` of the rollout is timeline position ``nu - 1 + t`` and its window covers the
+    positions ``t ... t + nu - 1``. A position belongs to the window only if it holds a real step (``valid``)
+    of the *same episode* as the newest step: windows never reach across a game boundary.
+
+    :param valid: ``(n_envs, nu - 1 + n_steps)`` bool, the position holds a real step
+    :param episode_ends: ``(n_envs, nu - 1 + n_steps)``, 1 where the step at that position ended an episode
+    :param n_steps: steps of the rollout
+    :param nu: window length
+    :return: ``window`` ``(n_steps, nu)`` timeline positions and ``mask`` ``(n_envs, n_steps, nu)`` bool. The
+        newest position of every window is always valid.
+    """
+    ends = np.asarray(episode_ends, dtype=np.float64)
+    if ends.shape != valid.shape or ends.shape[1] != nu - 1 + n_steps:
+        raise ValueError(
+            f"valid and episode_ends must have shape (n_envs, nu - 1 + n_steps) = (*, {nu - 1 + n_steps}), "
+            f"got {valid.shape} and {ends.shape}"
+        )
+    episode = np.cumsum(ends, axis=1) - ends  # number of episode ends strictly before each position
+    window = np.arange(n_steps)[:, None] + np.arange(nu)[None, :]
+    newest = window[:, -1]
+    mask = valid[:, window] & (episode[:, window] == episode[:, newest][:, :, None])
+    return window, mask
+
+
+def _check_number(
+    name: str, value: Any, low: float | None = None, high: float | None = None, low_open: bool = False
+) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be a number, got {value!r} of type {type(value).__name__}")
+    value = float(value)
+    lo = "-inf" if low is None else f"{low}"
+    hi = "inf" if high is None else f"{high}"
+    interval = f"{'(' if low_open else '['}{lo}, {hi}]"
+    if not math.isfinite(value) or (low is not None and (value < low or (low_open and value == low))):
+        raise ValueError(f"{name} must be in {interval}, got {value}")
+    if high is not None and value > high:
+        raise ValueError(f"{name} must be in {interval}, got {value}")
+    return value
+
+
+def _check_int(name: str, value: Any, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{name} must be an int >= {low}, got {value!r} of type {type(value).__name__}")
+    if value < low:
+        raise ValueError(f"{name} must be an int >= {low}, got {value}")
+    return int(value)
+
+
+class DRACO2(OnPolicyAlgorithm):
+    """
+    DRACO2: fictitious self-play + average-reward actor-critic + curiosity + attention credit assignment.
+
+    Three learners of the paper, selected by ``variant``:
+
+    * ``"sht"``: FSP over an average-reward actor-critic whose reward is the immediate payoff ``u``
+      (paper Alg. 1 + 2);
+    * ``"cur"``: SHT + curiosity. The reward is ``r_i = xi * L_f + (1 - xi) * u``, and ``L_i + L_f`` enter the
+      objective with weight ``curiosity_coef``. The curiosity features ``phi`` are the policy's features
+      extractor (shared by actor, critic and curiosity, as in the paper); Alg. 3;
+    * ``"dra"``: CUR + attention credit assignment, ``r_i = xi * L_f + (1 - xi) * epsilon * u``. The assigner is
+      trained only on windows that end with an ``info["extrinsic_reward"]`` signal (Alg. 4).
+
+    At each decision the RL best response ``zeta`` (a sample of the full-covariance Gaussian policy) is played
+    with probability ``eta_t``, the average policy ``psi`` otherwise (``fsp=True``). The actor update is
+    corrected for psi's actions as in :mod:`sb3_draco.common.fsp` (``fsp_correction``, see ``docs/fsp.md``). The
+    critic learns the differential value: ``delta = r - r_bar + V(S') - V(S)``, with ``r_bar`` an exponential
+    moving average of the rewards (``avg_reward_rate``). Games are truncations, so values bootstrap through
+    them from ``info["terminal_observation"]``. Training is A2C-like: ``n_epochs`` passes (default one) over
+    the rollout in minibatches of ``batch_size`` (default: the whole rollout), with no ratio clipping.
+    Curiosity and credit-assignment inference run once per rollout, batched.
+
+    :param policy: ``"DracoPolicy"`` (CNN-highway history extractor), ``"MlpPolicy"`` or a policy class
+        (a ``CholeskyActorCriticPolicy`` or any ``ActorCriticPolicy`` over Box actions)
+    :param env: the environment (Box observations and actions) or its registered id
+    :param variant: ``"sht"``, ``"cur"`` or ``"dra"``
+    :param learning_rate: actor-critic learning rate (>= 0), or a schedule of the remaining progress
+    :param n_steps: steps per env per rollout (>= 1)
+    :param batch_size: minibatch size (>= 1); ``None`` means the whole rollout (A2C-style, one step per epoch)
+    :param n_epochs: passes over each rollout (>= 1)
+    :param gae_lambda: trace parameter of the differential GAE in [0, 1]; the default 0 is the paper's one-step TD
+        error (larger values propagate sparse rewards faster, with more variance)
+    :param avg_reward_rate: EMA rate of the average reward ``r_bar`` in (0, 1] (the paper's lambda)
+    :param ent_coef: entropy coefficient (>= 0)
+    :param vf_coef: value loss coefficient (>= 0)
+    :param max_grad_norm: gradient clipping norm (> 0), over the actor-critic and curiosity parameters
+    :param normalize_advantage: normalise the advantages of each rollout (done before the FSP correction
+        for the best-response rows only with ``fsp_correction="mask"``)
+    :param xi: weight of the curiosity term in the intrinsic reward, in [0, 1] (CUR/DRA)
+    :param extrinsic_weight: weight (>= 0) of the scaled extrinsic signal added to the reward at the step it
+        arrives. ``None``: 0 for SHT and DRA, 1 for CUR (see docs/draco2.md)
+    :param curiosity_coef: weight (>= 0) of ``L_i + L_f`` in the loss (CUR/DRA)
+    :param curiosity_learning_rate: Adam learning rate (>= 0) of the forward and inverse models (the shared
+        extractor is stepped by the actor-critic optimiser only)
+    :param credit_learning_rate: Adam learning rate (>= 0) of the credit assigner (DRA)
+    :param nu: credit-assignment window length in decisions (>= 1) (DRA)
+    :param credit_n_updates: gradient steps of the assigner per rollout that brought signals (>= 1)
+    :param credit_batch_size: windows per assigner step: the new signal windows plus replayed ones (>= 1)
+    :param credit_buffer_size: past signal windows kept for replay (>= 0)
+    :param fsp: play the FSP mixture of zeta and psi (False: plain actor-critic, zeta always)
+    :param eta_schedule: ``"harmonic"`` (``eta_c / (eta_c + t)``), ``"inverse"`` (``1 / t``), a constant in
+        [0, 1] or a callable ``t -> eta``
+    :param eta_c: the harmonic constant (> 0)
+    :param fsp_buffer_size: capacity of psi's reservoir memory (>= 1)
+    :param fsp_batch_size: minibatch size of psi's supervised steps (>= 1)
+    :param fsp_gradient_steps: supervised steps of psi per rollout (>= 1)
+    :param fsp_learning_rate: learning rate of psi (> 0)
+    :param fsp_correction: ``"mask"`` (actor learns from zeta's rows only) or ``"importance"`` (all rows
+        weighted by ``pi / mu``), see :func:`sb3_draco.common.fsp.correct_advantages`
+    :param normalize_payoff: divide payoffs (and, separately, extrinsic signals) by their running RMS
+    :param extrinsic_key: the info key of the extrinsic signal
+    :param curiosity_kwargs: extra arguments of :class:`~sb3_draco.common.curiosity.CuriosityModule`
+    :param credit_kwargs: extra arguments of :class:`~sb3_draco.common.credit_assignment.AttentionCreditAssigner`
+    :param fsp_kwargs: extra arguments of :class:`~sb3_draco.common.fsp.FSPMixer`
+    :param stats_window_size: window of the rollout logging (episodes)
+    :param tensorboard_log: TensorBoard log folder (None: no logging)
+    :param policy_kwargs: arguments of the policy
+    :param verbose: 0 silent, 1 info, 2 debug
+    :param seed: seed of the random generators
+    :param device: torch device ("auto": cuda if available)
+    :param _init_setup_model: build the networks at construction
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {  # type: ignore[misc]
+        "DracoPolicy": DracoPolicy,
+        "MlpPolicy": MlpPolicy,
+    }
+    rollout_buffer: DracoRolloutBuffer
+    policy: ActorCriticPolicy
+
+    def __init__(
+        self,
+        policy: str | type[ActorCriticPolicy],
+        env: GymEnv | str,
+        variant: str = "dra",
+        learning_rate: float | Schedule = 3e-4,
+        n_steps: int = 64,
+        batch_size: int | None = None,
+        n_epochs: int = 1,
+        gae_lambda: float = 0.0,
+        avg_reward_rate: float = 0.01,
+        ent_coef: float = 0.0,
+        vf_coef: float = 0.5,
+        max_grad_norm: float = 0.5,
+        normalize_advantage: bool = False,
+        xi: float = 0.2,
+        extrinsic_weight: float | None = None,
+        curiosity_coef: float = 1.0,
+        curiosity_learning_rate: float = 1e-3,
+        credit_learning_rate: float = 1e-3,
+        nu: int = 16,
+        credit_n_updates: int = 4,
+        credit_batch_size: int = 32,
+        credit_buffer_size: int = 256,
+        fsp: bool = True,
+        eta_schedule: str | float | Callable[[int], float] = "harmonic",
+        eta_c: float = 256.0,
+        fsp_buffer_size: int = 20_000,
+        fsp_batch_size: int = 128,
+        fsp_gradient_steps: int = 4,
+        fsp_learning_rate: float = 1e-3,
+        fsp_correction: str = "mask",
+        normalize_payoff: bool = True,
+        extrinsic_key: str = "extrinsic_reward",
+        curiosity_kwargs: dict[str, Any] | None = None,
+        credit_kwargs: dict[str, Any] | None = None,
+        fsp_kwargs: dict[str, Any] | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ) -> None:
+        # Validate everything before the env is touched, so that a bad argument never costs an env build.
+        if variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
+        if not callable(learning_rate):
+            _check_number("learning_rate", learning_rate, low=0.0)
+        self._validate_hyperparameters(
+            n_steps=n_steps,
+            batch_size=batch_size,
+            n_epochs=n_epochs,
+            gae_lambda=gae_lambda,
+            avg_reward_rate=avg_reward_rate,
+            ent_coef=ent_coef,
+            vf_coef=vf_coef,
+            max_grad_norm=max_grad_norm,
+            xi=xi,
+            extrinsic_weight=extrinsic_weight,
+            curiosity_coef=curiosity_coef,
+            curiosity_learning_rate=curiosity_learning_rate,
+            credit_learning_rate=credit_learning_rate,
+            nu=nu,
+            credit_n_updates=credit_n_updates,
+            credit_batch_size=credit_batch_size,
+            credit_buffer_size=credit_buffer_size,
+            eta_c=eta_c,
+            fsp_buffer_size=fsp_buffer_size,
+            fsp_batch_size=fsp_batch_size,
+            fsp_gradient_steps=fsp_gradient_steps,
+            fsp_learning_rate=fsp_learning_rate,
+        )
+        if fsp_correction not in FSP_CORRECTIONS:
+            raise ValueError(f"fsp_correction must be one of {FSP_CORRECTIONS}, got {fsp_correction!r}")
+        # Fails here, with the schedule module's ValueError (eta outside [0, 1], unknown name, c <= 0).
+        make_eta_schedule(eta_schedule, c=eta_c)
+
+        super().__init__(
+            policy,
+            env,
+            learning_rate=learning_rate,
+            n_steps=n_steps,
+            gamma=1.0,  # average-reward criterion: no discount
+            gae_lambda=gae_lambda,
+            ent_coef=ent_coef,
+            vf_coef=vf_coef,
+            max_grad_norm=max_grad_norm,
+            use_sde=False,
+            sde_sample_freq=-1,
+            rollout_buffer_class=DracoRolloutBuffer,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs,
+            verbose=verbose,
+            device=device,
+            seed=seed,
+            _init_setup_model=False,
+            supported_action_spaces=None,
+        )
+        # Without an env (``load(path)`` with no env) the spaces come later, from the saved data.
+        if self.env is not None and not isinstance(self.action_space, spaces.Box):
+            raise ValueError(
+                f"DRACO2 supports only spaces.Box action spaces (continuous actions, full-covariance Gaussian), "
+                f"got action_space={self.action_space!r}"
+            )
+        if self.env is not None and not isinstance(self.observation_space, spaces.Box):
+            raise ValueError(
+                f"DRACO2 supports only spaces.Box observation spaces (flat or a (nu, F) history), "
+                f"got observation_space={self.observation_space!r}"
+            )
+        self.variant = variant
+        self.batch_size = batch_size
+        self.n_epochs = n_epochs
+        self.avg_reward_rate = float(avg_reward_rate)
+        self.normalize_advantage = normalize_advantage
+        self.xi = float(xi)
+        self.extrinsic_weight = float(
+            DEFAULT_EXTRINSIC_WEIGHT[variant] if extrinsic_weight is None else extrinsic_weight
+        )
+        self.curiosity_coef = float(curiosity_coef)
+        self.curiosity_learning_rate = float(curiosity_learning_rate)
+        self.credit_learning_rate = float(credit_learning_rate)
+        self.nu = nu
+        self.credit_n_updates = credit_n_updates
+        self.credit_batch_size = credit_batch_size
+        self.credit_buffer_size = credit_buffer_size
+        self.fsp = fsp
+        self.eta_schedule = eta_schedule
+        self.eta_c = float(eta_c)
+        self.fsp_buffer_size = fsp_buffer_size
+        self.fsp_batch_size = fsp_batch_size
+        self.fsp_gradient_steps = fsp_gradient_steps
+        self.fsp_learning_rate = float(fsp_learning_rate)
+        self.fsp_correction = fsp_correction
+        self.normalize_payoff = normalize_payoff
+        self.extrinsic_key = extrinsic_key
+        self.curiosity_kwargs = dict(curiosity_kwargs or {})
+        self.credit_kwargs = dict(credit_kwargs or {})
+        self.fsp_kwargs = dict(fsp_kwargs or {})
+        # Running statistics are plain attributes: they are pickled with the model (and ``load`` restores them
+        # before ``_setup_model`` runs, which must therefore not recreate them).
+        self.avg_reward = AverageRewardEstimator(self.avg_reward_rate)
+        self.payoff_scale = RunningScale()
+        self.extrinsic_scale = RunningScale()
+        self._credit_carry: dict[str, np.ndarray] | None = None
+        self._rollout_stats: dict[str, float] = {}
+        # Signals are sparse: keep the last credit loss so that every dump shows one once training started.
+        self._last_credit_loss = math.nan
+
+        if _init_setup_model:
+            self._setup_model()
+
+    @staticmethod
+    def _validate_hyperparameters(**kw: Any) -> None:
+        _check_int("n_steps", kw["n_steps"], 1)
+        if kw["batch_size"] is not None:
+            _check_int("batch_size", kw["batch_size"], 1)
+        _check_int("n_epochs", kw["n_epochs"], 1)
+        _check_number("gae_lambda", kw["gae_lambda"], 0.0, 1.0)
+        _check_number("avg_reward_rate", kw["avg_reward_rate"], 0.0, 1.0, low_open=True)
+        _check_number("ent_coef", kw["ent_coef"], low=0.0)
+        _check_number("vf_coef", kw["vf_coef"], low=0.0)
+        _check_number("max_grad_norm", kw["max_grad_norm"], low=0.0, low_open=True)
+        _check_number("xi", kw["xi"], 0.0, 1.0)
+        if kw["extrinsic_weight"] is not None:
+            _check_number("extrinsic_weight", kw["extrinsic_weight"], low=0.0)
+        _check_number("curiosity_coef", kw["curiosity_coef"], low=0.0)
+        _check_number("curiosity_learning_rate", kw["curiosity_learning_rate"], low=0.0)
+        _check_number("credit_learning_rate", kw["credit_learning_rate"], low=0.0)
+        _check_int("nu", kw["nu"], 1)
+        _check_int("credit_n_updates", kw["credit_n_updates"], 1)
+        _check_int("credit_batch_size", kw["credit_batch_size"], 1)
+        _check_int("credit_buffer_size", kw["credit_buffer_size"], 0)
+        _check_number("eta_c", kw["eta_c"], low=0.0, low_open=True)
+        _check_int("fsp_buffer_size", kw["fsp_buffer_size"], 1)
+        _check_int("fsp_batch_size", kw["fsp_batch_size"], 1)
+        _check_int("fsp_gradient_steps", kw["fsp_gradient_steps"], 1)
+        _check_number("fsp_learning_rate", kw["fsp_learning_rate"], low=0.0, low_open=True)
+
+    # ------------------------------------------------------------------------------------------------------
+    # Model
+    # ------------------------------------------------------------------------------------------------------
+    def _setup_model(self) -> None:
+        super()._setup_model()  # lr schedule, seeding, DracoRolloutBuffer, policy
+        if not isinstance(self.policy, ActorCriticPolicy):
+            raise ValueError(f"DRACO2 needs an ActorCriticPolicy, got {type(self.policy).__name__}")
+        self._init_action_mean()
+        obs_shape = tuple(int(s) for s in self.observation_space.shape)  # type: ignore[union-attr]
+        action_dim = int(np.prod(self.action_space.shape))  # type: ignore[arg-type]
+        self.action_encoder = ActionEncoder(self.action_space)
+        policy_params = {id(p) for p in self.policy.parameters()}
+        # phi, the features the paper feeds to actor, critic, curiosity and credit assignment.
+        self.phi = self.policy.pi_features_extractor
+        features_dim = int(self.phi.features_dim)
+
+        self.curiosity: CuriosityModule | None = None
+        self.curiosity_optimizer: th.optim.Optimizer | None = None
+        if self.variant in ("cur", "dra"):
+            curiosity_kwargs = {"hidden_dim": 128, **self.curiosity_kwargs}
+            self.curiosity = CuriosityModule(
+                self.observation_space,
+                self.action_space,
+                features_extractor=self.phi,
+                features_dim=features_dim,
+                **curiosity_kwargs,
+            ).to(self.device)
+            # The shared extractor is stepped once, by the policy optimiser, with the joint gradient.
+            head_params = [p for p in self.curiosity.parameters() if id(p) not in policy_params]
+            self.curiosity_optimizer = th.optim.Adam(head_params, lr=self.curiosity_learning_rate, eps=1e-5)
+
+        self.credit_assigner: AttentionCreditAssigner | None = None
+        self.credit_optimizer: th.optim.Optimizer | None = None
+        self.credit_replay: _CreditReplay | None = None
+        if self.variant == "dra":
+            credit_kwargs = {"hidden_dim": 64, **self.credit_kwargs}
+            self.credit_assigner = AttentionCreditAssigner(
+                features_dim, nu=self.nu, action_dim=action_dim, **credit_kwargs
+            ).to(self.device)
+            self.credit_optimizer = th.optim.Adam(
+                self.credit_assigner.parameters(), lr=self.credit_learning_rate
+            )
+            self.credit_replay = _CreditReplay(self.credit_buffer_size, self.nu, obs_shape, action_dim).to(
+                self.device
+            )
+
+        self.fsp_mixer: FSPMixer | None = None
+        self.fsp_module: FSPModule | None = None
+        if self.fsp:
+            fsp_kwargs = dict(self.fsp_kwargs)
+            # psi starts with the actor's initial spread, so early psi samples do not explode out of the Box.
+            fsp_kwargs.setdefault(
+                "psi_log_std_init", float(np.clip(getattr(self.policy, "log_diag_init", 0.0), -5, 2))
+            )
+            self.fsp_mixer = FSPMixer(
+                obs_shape,
+                action_dim,
+                eta=self.eta_schedule,
+                eta_c=self.eta_c,
+                memory_size=self.fsp_buffer_size,
+                psi_learning_rate=self.fsp_learning_rate,
+                seed=self.seed,
+                **fsp_kwargs,
+            ).to(self.device)
+            self.fsp_module = self.fsp_mixer.as_module()
+
+        # Everything the joint loss steps, for one gradient clipping over all of it.
+        self._clip_params: list[nn.Parameter] = list(self.policy.parameters())
+        if self.curiosity is not None:
+            self._clip_params += [p for p in self.curiosity.parameters() if id(p) not in policy_params]
+
+    def _init_action_mean(self) -> None:
+        """Start the mean of the actor at the centre of the action Box (SB3 starts it at 0, which is the edge
+        of a [0, 1] Box: half of the first actions would be clipped to the bound)."""
+        action_net = getattr(self.policy, "action_net", None)
+        assert isinstance(self.action_space, spaces.Box)
+        low, high = self.action_space.low.reshape(-1), self.action_space.high.reshape(-1)
+        if (
+            isinstance(action_net, nn.Linear)
+            and action_net.bias is not None
+            and action_net.bias.numel() == low.size
+        ):
+            with th.no_grad():
+                action_net.bias.copy_(th.as_tensor((low + high) / 2.0, dtype=action_net.bias.dtype))
+
+    def _tensor(self, array: Any) -> th.Tensor:
+        """A float32 tensor on the model's device (Box observations and actions only)."""
+        return th.as_tensor(np.asarray(array), dtype=th.float32, device=self.device)
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        state_dicts = ["policy", "policy.optimizer"]
+        if self.variant in ("cur", "dra"):
+            state_dicts += ["curiosity", "curiosity_optimizer"]
+        if self.variant == "dra":
+            state_dicts += ["credit_assigner", "credit_optimizer", "credit_replay"]
+        if self.fsp:
+            state_dicts += ["fsp_module"]
+        return state_dicts, []
+
+    def _excluded_save_params(self) -> list[str]:
+        # The modules above are saved through their state dicts; these are rebuilt by ``_setup_model``.
+        return [*super()._excluded_save_params(), "phi", "fsp_mixer", "action_encoder", "_clip_params"]
+
+    # ------------------------------------------------------------------------------------------------------
+    # Rollouts
+    # ------------------------------------------------------------------------------------------------------
+    def _setup_learn(
+        self,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        reset_num_timesteps: bool = True,
+        tb_log_name: str = "run",
+        progress_bar: bool = False,
+    ) -> tuple[int, BaseCallback]:
+        will_reset = reset_num_timesteps or self._last_obs is None
+        out = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        if will_reset:
+            # The env restarted: the credit windows of the previous episodes are gone.
+            self._credit_carry = None
+        vec_normalize = self.get_vec_normalize_env()
+        if self.normalize_payoff and isinstance(vec_normalize, VecNormalize) and vec_normalize.norm_reward:
+            warnings.warn(
+                "DRACO2: the env is wrapped in VecNormalize(norm_reward=True) and normalize_payoff=True, so payoffs "
+                "are normalised twice; set one of them off (see docs/draco2.md, 'normalize_payoff')",
+                UserWarning,
+                stacklevel=2,
+            )
+        return out
+
+    def collect_rollouts(
+        self,
+        env: VecEnv,
+        callback: BaseCallback,
+        rollout_buffer: RolloutBuffer,
+        n_rollout_steps: int,
+    ) -> bool:
+        """
+        Collect ``n_rollout_steps`` steps per env with the FSP mixture, then compute the learning rewards
+        (payoff scale, curiosity, credit assignment, extrinsic signals), the average reward and the
+        differential advantages, and feed psi's memory.
+
+        :param env: the training environment
+        :param callback: called at every step (and at the start and end of the rollout)
+        :param rollout_buffer: a :class:`DracoRolloutBuffer`
+        :param n_rollout_steps: steps per env
+        :return: False if a callback stopped the rollout
+        """
+        assert self._last_obs is not None, "No previous observation was provided"
+        assert isinstance(rollout_buffer, DracoRolloutBuffer)
+        assert isinstance(self.action_space, spaces.Box)
+        self.policy.set_training_mode(False)
+        n_steps = 0
+        rollout_buffer.reset()
+        callback.on_rollout_start()
+        low, high = self.action_space.low, self.action_space.high
+        low_t = th.as_tensor(low, device=self.device).reshape(1, -1)
+        high_t = th.as_tensor(high, device=self.device).reshape(1, -1)
+        n_envs = env.num_envs
+
+        while n_steps < n_rollout_steps:
+            with th.no_grad():
+                obs_tensor = obs_as_tensor(self._last_obs, self.device)  # type: ignore[arg-type]
+                zeta, values, log_probs = self.policy(obs_tensor)
+                zeta = zeta.reshape(n_envs, -1)
+                zeta_env = th.maximum(th.minimum(zeta, high_t), low_t)
+                if self.fsp_mixer is not None:
+                    choice = self.fsp_mixer.choose_torch(self._tensor(self._last_obs), zeta)
+                    played = choice.played
+                    is_br = choice.is_best_response.cpu().numpy()
+                else:
+                    played = zeta
+                    is_br = np.ones(n_envs, dtype=bool)
+            actions = played.cpu().numpy()
+            check_finite(actions, "actions (policy / FSP mixture)", f"rollout step {n_steps}")
+            clipped_actions = np.clip(actions, low, high)
+            new_obs, rewards, dones, infos = env.step(
+                clipped_actions.reshape((n_envs, *self.action_space.shape))
+            )
+            check_vec_step(
+                new_obs, rewards, infos, context=f"rollout step {n_steps}, num_timesteps {self.num_timesteps}"
+            )
+            self.num_timesteps += n_envs
+
+            callback.update_locals(locals())
+            if not callback.on_step():
+                return False
+            self._update_info_buffer(infos, dones)
+            n_steps += 1
+
+            next_obs: np.ndarray = new_obs  # type: ignore[assignment]
+            truncated = np.zeros(n_envs, dtype=bool)
+            if np.any(dones):
+                next_obs = np.array(new_obs, copy=True)
+                for idx in np.flatnonzero(dones):
+                    terminal = infos[idx].get("terminal_observation")
+                    if terminal is not None:
+                        next_obs[idx] = terminal
+                    truncated[idx] = bool(infos[idx].get("TimeLimit.truncated", False))
+            extrinsic = np.full(n_envs, np.nan, dtype=np.float32)
+            for env_idx, info in enumerate(infos):
+                value = info.get(self.extrinsic_key)
+                if value is not None:
+                    extrinsic[env_idx] = float(value)
+            terminated = np.asarray(dones, dtype=bool) & ~truncated
+            rollout_buffer.add_transition(
+                self._last_obs,  # type: ignore[arg-type]
+                actions,
+                rewards,
+                self._last_episode_starts,  # type: ignore[arg-type]
+                values,
+                log_probs,
+                next_obs=next_obs,  # type: ignore[arg-type]
+                env_action=clipped_actions,
+                br_action=zeta_env.cpu().numpy(),
+                episode_end=dones,
+                terminated=terminated,
+                extrinsic=extrinsic,
+                br_mask=is_br,
+            )
+            self._last_obs = new_obs  # type: ignore[assignment]
+            self._last_episode_starts = dones
+
+        self._process_rollout(rollout_buffer)
+        callback.update_locals(locals())
+        callback.on_rollout_end()
+        return True
+
+    def _process_rollout(self, buffer: DracoRolloutBuffer) -> None:
+        """Learning rewards, average reward, differential advantages and the FSP side of one rollout."""
+        n_steps, n_envs = buffer.buffer_size, buffer.n_envs
+        payoffs = buffer.payoffs.astype(np.float64)
+        if self.normalize_payoff:
+            self.payoff_scale.update(payoffs)
+            scaled = payoffs / self.payoff_scale.scale
+        else:
+            scaled = payoffs
+        buffer.scaled_payoffs[:] = scaled
+        has_signal = ~np.isnan(buffer.extrinsic)
+        extrinsic = np.where(has_signal, buffer.extrinsic, 0.0).astype(np.float64)
+        if self.normalize_payoff and has_signal.any():
+            self.extrinsic_scale.update(extrinsic[has_signal])
+            extrinsic = extrinsic / self.extrinsic_scale.scale
+        stats: dict[str, float] = {"n_extrinsic": float(has_signal.sum())}
+
+        if self.curiosity is not None:
+            obs = self._tensor(buffer.observations.reshape(n_steps * n_envs, *buffer.obs_shape))
+            next_obs = self._tensor(buffer.next_observations.reshape(obs.shape))
+            env_actions = th.as_tensor(buffer.env_actions.reshape(n_steps * n_envs, -1), device=self.device)
+            u = th.as_tensor(scaled.reshape(-1), dtype=th.float32, device=self.device)
+            with th.no_grad():
+                self.curiosity.eval()
+                losses = self.curiosity.losses(obs, env_actions, next_obs, u)
+                self.curiosity.update_statistics(losses.forward, u)
+            epsilon = None
+            if self.credit_assigner is not None:
+                # Outside no_grad: the assigner may train on this rollout's signals first.
+                epsilon_np = self._credit_multipliers(buffer, scaled, stats)
+                epsilon = th.as_tensor(epsilon_np.reshape(-1), dtype=th.float32, device=self.device)
+            intrinsic = self.curiosity.intrinsic_reward(losses.forward, u, self.xi, epsilon)
+            rewards = intrinsic.cpu().numpy().astype(np.float64).reshape(n_steps, n_envs)
+            stats["rollout_forward_loss"] = float(losses.forward.mean())
+        else:
+            rewards = scaled.copy()
+        rewards = rewards + self.extrinsic_weight * extrinsic
+        check_finite(rewards, "DRACO2 learning rewards (payoff scale, curiosity, credit, extrinsic)")
+        buffer.rewards[:] = rewards
+        stats["intrinsic_reward"] = float(rewards.mean())
+
+        baselines = self.avg_reward.update(rewards)
+        buffer.compute_differential_returns(self._next_values(buffer), baselines)
+        self._correct_advantages(buffer, stats)
+        if self.fsp_mixer is not None:
+            self.fsp_mixer.observe(
+                buffer.observations.reshape(n_steps * n_envs, *buffer.obs_shape),
+                buffer.actions.reshape(n_steps * n_envs, -1),
+                buffer.br_mask.reshape(-1),
+                br_actions=buffer.br_actions.reshape(n_steps * n_envs, -1),
+            )
+            stats["fsp_best_response_fraction"] = float(buffer.br_mask.mean())
+        self._rollout_stats = stats
+
+    def _next_values(self, buffer: DracoRolloutBuffer) -> np.ndarray:
+        """:math:`V(S_{t+1})` of every step: the next stored value, or (at episode ends and at the end of the
+        rollout) the value of the true successor, evaluated in one batch."""
+        next_values = np.empty_like(buffer.values)
+        next_values[:-1] = buffer.values[1:]
+        need = buffer.episode_ends.astype(bool)
+        need[-1] = True
+        steps, envs = np.nonzero(need)
+        with th.no_grad():
+            obs = self._tensor(buffer.next_observations[steps, envs])
+            next_values[steps, envs] = self.policy.predict_values(obs).cpu().numpy().reshape(-1)
+        return next_values
+
+    def _correct_advantages(self, buffer: DracoRolloutBuffer, stats: dict[str, float]) -> None:
+        """The FSP correction of the actor's advantages (or plain normalisation without FSP)."""
+        if self.fsp_mixer is None:
+            if self.normalize_advantage and buffer.advantages.size > 1:
+                adv = buffer.advantages
+                buffer.advantages = ((adv - adv.mean()) / (adv.std(ddof=1) + 1e-8)).astype(np.float32)
+            return
+        if self.fsp_correction == "mask":
+            buffer.advantages = correct_advantages(
+                buffer.advantages, buffer.br_mask, "mask", normalize=self.normalize_advantage, rescale=True
+            )
+            return
+        n = buffer.buffer_size * buffer.n_envs
+        obs = self._tensor(buffer.observations.reshape(n, *buffer.obs_shape))
+        actions = self._tensor(buffer.actions.reshape(n, -1))
+        t_rows = self.fsp_mixer.num_decisions - n + 1 + np.arange(n)
+        eta = self.fsp_mixer.schedule.values(np.maximum(t_rows, 1))
+        with th.no_grad():
+            _, log_pi, _ = self.policy.evaluate_actions(obs, actions)
+            log_mu = self.fsp_mixer.mixture_log_prob(
+                log_pi, obs, actions, th.as_tensor(eta, device=self.device)
+            )
+        shape = buffer.advantages.shape
+        log_pi_np = log_pi.cpu().numpy().reshape(shape)
+        log_mu_np = log_mu.cpu().numpy().reshape(shape)
+        buffer.log_probs = log_pi_np.astype(np.float32)
+        buffer.advantages = correct_advantages(
+            buffer.advantages,
+            buffer.br_mask,
+            "importance",
+            normalize=self.normalize_advantage,
+            log_pi=log_pi_np,
+            log_mu=log_mu_np,
+        )
+        weights = np.exp(log_pi_np - log_mu_np)
+        stats["fsp_importance_weight_mean"] = float(weights.mean())
+        stats["fsp_importance_weight_max"] = float(weights.max())
+
+    # ------------------------------------------------------------------------------------------------------
+    # Credit assignment (DRA)
+    # ------------------------------------------------------------------------------------------------------
+    def _empty_carry(self, n_envs: int, obs_shape: tuple[int, ...], action_dim: int) -> dict[str, np.ndarray]:
+        k = self.nu - 1
+        return {
+            "obs": np.zeros((n_envs, k, *obs_shape), dtype=np.float32),
+            "actions": np.zeros((n_envs, k, action_dim), dtype=np.float32),
+            "payoffs": np.zeros((n_envs, k), dtype=np.float32),
+            "valid": np.zeros((n_envs, k), dtype=bool),
+            "ends": np.zeros((n_envs, k), dtype=np.float32),
+        }
+
+    def _credit_multipliers(
+        self, buffer: DracoRolloutBuffer, scaled: np.ndarray, stats: dict[str, float]
+    ) -> np.ndarray:
+        """
+        Per-step credit multiplier ``n_valid * epsilon_t`` of the window of the last ``nu`` decisions ending at
+        each step (the newest step's attention weight; 1 under uniform attention). Windows never cross an episode
+        boundary and reach back into the previous rollout. The assigner first trains on the windows that end
+        with an extrinsic signal (plus replayed ones).
+
+        :return: ``(n_steps, n_envs)`` multipliers
+        """
+        assert self.credit_assigner is not None and self.credit_optimizer is not None
+        assert self.credit_replay is not None
+        n_steps, n_envs, nu = buffer.buffer_size, buffer.n_envs, self.nu
+        obs_shape = buffer.obs_shape
+        action_dim = buffer.action_dim
+        carry = self._credit_carry
+        if carry is None or carry["obs"].shape[0] != n_envs:
+            carry = self._empty_carry(n_envs, obs_shape, action_dim)
+        encoded = self.action_encoder.encode(buffer.env_actions.reshape(n_steps * n_envs, -1)).numpy()
+        # Env-major timelines of length L = (nu - 1) + n_steps.
+        obs_line = np.concatenate([carry["obs"], buffer.observations.swapaxes(0, 1)], axis=1)
+        act_line = np.concatenate(
+            [carry["actions"], encoded.reshape(n_steps, n_envs, -1).swapaxes(0, 1)], axis=1
+        )
+        pay_line = np.concatenate([carry["payoffs"], scaled.astype(np.float32).T], axis=1)
+        valid_line = np.concatenate([carry["valid"], np.ones((n_envs, n_steps), dtype=bool)], axis=1)
+        ends_line = np.concatenate([carry["ends"], buffer.episode_ends.T], axis=1)
+        length = obs_line.shape[1]
+        window, mask = credit_windows(valid_line, ends_line, n_steps, nu)
+        with th.no_grad():
+            phi = self.phi(self._tensor(obs_line.reshape(n_envs * length, *obs_shape)))
+        phi = phi.reshape(n_envs, length, -1)
+        window_t = th.as_tensor(window, device=self.device)
+        feats = phi[:, window_t].transpose(0, 1).reshape(n_steps * n_envs, nu, -1)  # time-major rows
+        acts = th.as_tensor(
+            act_line[:, window].swapaxes(0, 1).reshape(n_steps * n_envs, nu, -1), device=self.device
+        )
+        pays = th.as_tensor(
+            pay_line[:, window].swapaxes(0, 1).reshape(n_steps * n_envs, nu), device=self.device
+        )
+        masks = th.as_tensor(mask.swapaxes(0, 1).reshape(n_steps * n_envs, nu), device=self.device)
+
+        signal_rows = np.flatnonzero(~np.isnan(buffer.extrinsic.reshape(-1)))
+        if signal_rows.size > 0:
+            rows_t = th.as_tensor(signal_rows, device=self.device)
+            ext = th.as_tensor(buffer.extrinsic.reshape(-1)[signal_rows], device=self.device)
+            obs_windows = (
+                obs_line[:, window].swapaxes(0, 1).reshape(n_steps * n_envs, nu, *obs_shape)[signal_rows]
+            )
+            stats["credit_loss"] = self._last_credit_loss = self._train_credit(
+                feats[rows_t], pays[rows_t], acts[rows_t], masks[rows_t], ext, th.as_tensor(obs_windows)
+            )
+        self.credit_assigner.eval()
+        with th.no_grad():
+            multipliers = self.credit_assigner.credit_multipliers(feats, pays, acts, masks)
+            epsilon = multipliers / masks.sum(dim=1, keepdim=True)
+            stats["attention_entropy"] = float(AttentionCreditAssigner.attention_entropy(epsilon).mean())
+        keep = nu - 1
+        self._credit_carry = {
+            "obs": obs_line[:, length - keep :].copy(),
+            "actions": act_line[:, length - keep :].copy(),
+            "payoffs": pay_line[:, length - keep :].copy(),
+            "valid": valid_line[:, length - keep :].copy(),
+            "ends": ends_line[:, length - keep :].copy(),
+        }
+        if keep == 0:
+            self._credit_carry = self._empty_carry(n_envs, obs_shape, action_dim)
+        return multipliers[:, -1].cpu().numpy().reshape(n_steps, n_envs)
+
+    def _train_credit(
+        self,
+        feats: th.Tensor,
+        pays: th.Tensor,
+        acts: th.Tensor,
+        masks: th.Tensor,
+        extrinsic: th.Tensor,
+        obs_windows: th.Tensor,
+    ) -> float:
+        """Train the assigner on new signal windows and replayed ones. :return: the last loss."""
+        assert self.credit_assigner is not None and self.credit_optimizer is not None
+        assert self.credit_replay is not None
+        replay = self.credit_replay
+        self.credit_assigner.update_statistics(pays.cpu(), extrinsic.cpu(), masks.cpu())
+        n_replay = min(max(self.credit_batch_size - feats.shape[0], 0), int(replay.size))
+        if n_replay > 0:
+            # Re-featurise the replayed windows once per rollout with the current shared extractor.
+            idx = th.randint(0, int(replay.size), (n_replay,), device=self.device)
+            r_obs = replay.observations[idx]
+            with th.no_grad():
+                r_feats = self.phi(r_obs.reshape(-1, *r_obs.shape[2:])).reshape(n_replay, self.nu, -1)
+            feats = th.cat([feats, r_feats])
+            pays = th.cat([pays, replay.payoffs[idx]])
+            acts = th.cat([acts, replay.actions[idx]])
+            masks = th.cat([masks, replay.mask[idx]])
+            extrinsic_all = th.cat([extrinsic, replay.extrinsic[idx]])
+        else:
+            extrinsic_all = extrinsic
+        loss = self.credit_assigner.train_on_signal(
+            feats,
+            pays,
+            extrinsic_all,
+            self.credit_optimizer,
+            n_updates=self.credit_n_updates,
+            actions=acts,
+            mask=masks,
+            update_stats=False,
+            max_grad_norm=self.max_grad_norm,
+        )
+        n_new = extrinsic.shape[0]
+        replay.add(obs_windows.to(self.device), acts[:n_new], pays[:n_new], masks[:n_new], extrinsic)
+        check_finite(loss, "loss credit_loss (attention credit assigner)")
+        return loss
+
+    # ------------------------------------------------------------------------------------------------------
+    # Training
+    # ------------------------------------------------------------------------------------------------------
+    def train(self) -> None:
+        """One update of actor, critic and curiosity models on the rollout; supervised steps of psi."""
+        self.policy.set_training_mode(True)
+        if self.curiosity is not None:
+            self.curiosity.train()
+        self._update_learning_rate(self.policy.optimizer)
+        logs: dict[str, list[float]] = {
+            k: [] for k in ("policy_loss", "value_loss", "entropy", "forward_loss", "inverse_loss", "loss")
+        }
+        for epoch in range(self.n_epochs):
+            for batch, data in enumerate(self.rollout_buffer.get(self.batch_size)):
+                values, log_prob, entropy = self.policy.evaluate_actions(data.observations, data.actions)
+                values = values.flatten()
+                policy_loss = -(data.advantages * log_prob).mean()
+                value_loss = F.mse_loss(data.returns, values)
+                entropy_mean = entropy.mean() if entropy is not None else -log_prob.mean()
+                loss = policy_loss - self.ent_coef * entropy_mean + self.vf_coef * value_loss
+                named: dict[str, th.Tensor] = {"policy_loss": policy_loss, "value_loss": value_loss}
+                if self.curiosity is not None:
+                    c_losses = self.curiosity.losses(
+                        data.observations, data.env_actions, data.next_observations, data.payoffs
+                    )
+                    forward_loss, inverse_loss = c_losses.forward.mean(), c_losses.inverse.mean()
+                    # The paper's objective: maximise E[sum r_i] - L_i - L_f.
+                    loss = loss + self.curiosity_coef * (forward_loss + inverse_loss)
+                    named.update(forward_loss=forward_loss, inverse_loss=inverse_loss)
+                    logs["forward_loss"].append(forward_loss.item())
+                    logs["inverse_loss"].append(inverse_loss.item())
+                named["loss"] = loss
+                check_finite_losses(named, context=f"DRACO2.train, epoch {epoch}, minibatch {batch}")
+                self.policy.optimizer.zero_grad()
+                if self.curiosity_optimizer is not None:
+                    self.curiosity_optimizer.zero_grad()
+                loss.backward()
+                th.nn.utils.clip_grad_norm_(self._clip_params, self.max_grad_norm)
+                self.policy.optimizer.step()
+                if self.curiosity_optimizer is not None:
+                    self.curiosity_optimizer.step()
+                logs["policy_loss"].append(policy_loss.item())
+                logs["value_loss"].append(value_loss.item())
+                logs["entropy"].append(entropy_mean.item())
+                logs["loss"].append(loss.item())
+            self._n_updates += 1
+
+        sl_loss = math.nan
+        if self.fsp_mixer is not None and len(self.fsp_mixer.memory) > 0:
+            sl_loss = self.fsp_mixer.train(n_steps=self.fsp_gradient_steps, batch_size=self.fsp_batch_size)
+        self._log_train(logs, sl_loss)
+
+    def _log_train(self, logs: dict[str, list[float]], sl_loss: float) -> None:
+        buffer = self.rollout_buffer
+        record = self.logger.record
+        for key, values in logs.items():
+            if values:
+                record(f"train/{key}", float(np.mean(values)))
+        record(
+            "train/explained_variance",
+            float(explained_variance(buffer.values.flatten(), buffer.returns.flatten())),
+        )
+        record("train/avg_reward", self.avg_reward.value)
+        record("train/n_updates", self._n_updates, exclude="tensorboard")
+        if self.normalize_payoff:
+            record("train/payoff_scale", self.payoff_scale.scale)
+        if not math.isnan(self._last_credit_loss):
+            record("train/credit_loss", self._last_credit_loss)
+        for key in ("intrinsic_reward", "attention_entropy", "fsp_best_response_fraction"):
+            if key in self._rollout_stats:
+                record(f"train/{key}", self._rollout_stats[key])
+        for key in ("fsp_importance_weight_mean", "fsp_importance_weight_max", "n_extrinsic"):
+            if key in self._rollout_stats:
+                record(f"train/{key}", self._rollout_stats[key])
+        if self.fsp_mixer is not None:
+            record("train/eta", self.fsp_mixer.current_eta)
+            if not math.isnan(sl_loss):
+                record("train/fsp_sl_loss", sl_loss)
+        else:
+            record("train/eta", 1.0)
+        stats_fn = getattr(self.policy, "distribution_stats", None)
+        if callable(stats_fn):
+            sample = buffer.observations[: min(256, len(buffer.observations))]
+            stats = stats_fn(sample)
+            for i, value in enumerate(np.asarray(stats["scale_tril_diag"]).reshape(-1)):
+                record(f"train/l_diag_{i}", float(value))
+            corr = np.asarray(stats["correlation"])
+            if corr.shape[-1] > 1:
+                off = corr[~np.eye(corr.shape[-1], dtype=bool)]
+                record("train/correlation", float(off.mean()))
+
+    def learn(
+        self: SelfDRACO2,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 1,
+        tb_log_name: str = "DRACO2",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfDRACO2:
+        """
+        Train the learner.
+
+        :param total_timesteps: number of env steps (summed over envs) to train for
+        :param callback: callback(s) called at every step
+        :param log_interval: log every ``log_interval`` rollouts
+        :param tb_log_name: TensorBoard run name
+        :param reset_num_timesteps: reset the step counter (and the env) first
+        :param progress_bar: show a progress bar (tqdm + rich)
+        :return: the trained model
+        """
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )

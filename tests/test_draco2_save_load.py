@@ -1,0 +1,122 @@
+"""DRACO2 save/load: every module, optimiser and running statistic survives; training continues identically."""
+
+from __future__ import annotations
+
+import pathlib
+from typing import Any
+
+import numpy as np
+import pytest
+import torch as th
+
+from sb3_draco import DRACO2
+from tests.test_draco2 import make_env, tiny_kwargs, vec_env
+
+CASES = [
+    ("sht", "MlpPolicy"),
+    ("cur", "MlpPolicy"),
+    ("dra", "MlpPolicy"),
+    ("dra", "DracoPolicy"),
+]
+
+
+def _flatten_state(state: Any, prefix: str = "") -> dict[str, Any]:
+    """Flatten nested (optimizer / extra-state) dicts to ``path -> leaf``."""
+    out: dict[str, Any] = {}
+    if isinstance(state, dict):
+        for key, value in state.items():
+            out.update(_flatten_state(value, f"{prefix}.{key}"))
+    elif isinstance(state, (list, tuple)):
+        for i, value in enumerate(state):
+            out.update(_flatten_state(value, f"{prefix}[{i}]"))
+    else:
+        out[prefix] = state
+    return out
+
+
+def assert_same_state(a: DRACO2, b: DRACO2) -> None:
+    params_a, params_b = a.get_parameters(), b.get_parameters()
+    assert params_a.keys() == params_b.keys()
+    for name in params_a:
+        flat_a, flat_b = _flatten_state(params_a[name]), _flatten_state(params_b[name])
+        assert flat_a.keys() == flat_b.keys(), name
+        for key, value in flat_a.items():
+            other = flat_b[key]
+            if isinstance(value, th.Tensor):
+                assert th.equal(value, other), f"{name}{key}"
+            else:
+                assert value == other, f"{name}{key}: {value!r} != {other!r}"
+    assert a.avg_reward.state_dict() == b.avg_reward.state_dict()
+    assert a.payoff_scale.__dict__ == b.payoff_scale.__dict__
+    assert a.extrinsic_scale.__dict__ == b.extrinsic_scale.__dict__
+    assert a.num_timesteps == b.num_timesteps
+
+
+@pytest.mark.parametrize(("variant", "policy"), CASES)
+def test_save_load_round_trip(tmp_path: pathlib.Path, variant: str, policy: str) -> None:
+    history = policy == "DracoPolicy"
+    model = DRACO2(policy, vec_env(2, history=history), variant=variant, **tiny_kwargs(policy, eta_schedule=0.5))
+    model.learn(96)
+    expected = {"policy", "policy.optimizer"}
+    if variant != "sht":
+        expected |= {"curiosity", "curiosity_optimizer"}
+    if variant == "dra":
+        expected |= {"credit_assigner", "credit_optimizer", "credit_replay"}
+    expected.add("fsp_module")
+    assert set(model.get_parameters()) == expected
+    path = tmp_path / "draco2.zip"
+    model.save(path)
+
+    loaded = DRACO2.load(path, env=vec_env(2, history=history), device="cpu")
+    assert loaded.variant == variant and loaded.xi == model.xi and loaded.nu == model.nu
+    assert_same_state(model, loaded)
+    assert loaded.avg_reward.initialized and loaded.avg_reward.value == model.avg_reward.value
+    assert model.fsp_mixer is not None and loaded.fsp_mixer is not None
+    assert len(loaded.fsp_mixer.memory) == len(model.fsp_mixer.memory) > 0
+    np.testing.assert_array_equal(loaded.fsp_mixer.memory.observations, model.fsp_mixer.memory.observations)
+    if variant != "sht":
+        assert loaded.curiosity is not None
+        # Still shared after loading: one extractor for actor, critic and curiosity.
+        assert loaded.curiosity.feature_net is loaded.policy.features_extractor
+
+    # Identical deterministic predictions, also without an env.
+    obs = np.stack([make_env(history).observation_space.sample() for _ in range(8)])
+    a_model, _ = model.predict(obs, deterministic=True)
+    a_loaded, _ = loaded.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(a_model, a_loaded)
+    no_env = DRACO2.load(path, device="cpu")
+    np.testing.assert_array_equal(no_env.predict(obs, deterministic=True)[0], a_model)
+
+    # Identical continued training: same fresh env, same seeds -> same parameters and statistics.
+    for m in (model, loaded):
+        m.set_env(vec_env(2, history=history, seed=11))
+        m.set_random_seed(123)
+        m.learn(64, reset_num_timesteps=False)
+    assert_same_state(model, loaded)
+
+
+def test_save_load_without_fsp_and_with_importance(tmp_path: pathlib.Path) -> None:
+    plain = DRACO2("MlpPolicy", vec_env(1), variant="cur", **tiny_kwargs("MlpPolicy", fsp=False))
+    plain.learn(32)
+    assert "fsp_module" not in plain.get_parameters()
+    plain.save(tmp_path / "plain.zip")
+    assert_same_state(plain, DRACO2.load(tmp_path / "plain.zip", device="cpu"))
+
+    weighted = DRACO2("MlpPolicy", vec_env(1), variant="sht", **tiny_kwargs("MlpPolicy", fsp_correction="importance"))
+    weighted.learn(32)
+    weighted.save(tmp_path / "weighted.zip")
+    loaded = DRACO2.load(tmp_path / "weighted.zip", env=vec_env(1), device="cpu")
+    assert loaded.fsp_correction == "importance"
+    for m in (weighted, loaded):
+        m.set_env(vec_env(1, seed=4))
+        m.set_random_seed(5)
+        m.learn(32, reset_num_timesteps=False)
+    assert_same_state(weighted, loaded)
+
+
+def test_set_parameters_rejects_missing_modules(tmp_path: pathlib.Path) -> None:
+    model = DRACO2("MlpPolicy", vec_env(1), variant="dra", **tiny_kwargs("MlpPolicy"))
+    params = model.get_parameters()
+    del params["credit_assigner"]
+    with pytest.raises(ValueError, match="credit_assigner"):
+        model.set_parameters(params, exact_match=True)
