@@ -16,6 +16,7 @@ The single-agent views (this one and :class:`~sb3_draco.envs.vec_env.AuctionVecE
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import gymnasium as gym
@@ -33,7 +34,7 @@ __all__ = ["ACTION_MODES", "REWARD_MODES", "SYNC_MODES", "BidderEnv", "SeatRunne
 
 REWARD_MODES: tuple[str, ...] = ("payoff", "payoff+extrinsic", "extrinsic")
 ACTION_MODES: tuple[str, ...] = ("absolute", "shading")
-SYNC_MODES: tuple[str, ...] = ("all_free", "step")
+SYNC_MODES: tuple[str, ...] = ("decision", "step")
 
 
 def resolve_config(config: AuctionConfig | None, overrides: dict[str, Any], owner: str) -> AuctionConfig:
@@ -81,19 +82,86 @@ def _child_seeds(seed: int | None, n: int) -> list[int | None]:
     return [int(c.generate_state(1, dtype=np.uint32)[0]) for c in np.random.SeedSequence(seed).spawn(n)]
 
 
+class _EngineActionWriter:
+    """
+    :meth:`ActionMap.to_engine <sb3_draco.envs.actions.ActionMap.to_engine>` for actions the view has already
+    validated and clipped, written in place into the seat's rows of the engine action buffer.
+
+    ``to_engine`` re-validates its input on every call (a third of a view step's own cost for one game); the
+    view checks once per step, so it maps with the coefficients computed here from the same ``ActionMap``
+    (equality with ``to_engine`` is tested for every preset and action mode). Components that are not part of
+    the action (alpha without backoff, a fixed duration) are constant and written once by :meth:`init_rows`.
+
+    :param action_map: the view's action map
+    """
+
+    def __init__(self, action_map: ActionMap) -> None:
+        cfg = action_map.config
+        comps = action_map.components
+        self._alpha = comps.index("alpha") if "alpha" in comps else None
+        self._price = comps.index("price")
+        self._dur = comps.index("duration") if "duration" in comps else None
+        self._shading = action_map.action_mode == "shading"
+        self._mirror = self._shading and not cfg.forward and action_map.reverse_shading == "mirror"
+        if self._shading:
+            self._scale = float(action_map.shading_max)
+            self._high = float(cfg.value_high)
+        else:
+            self._scale = float(cfg.max_price - cfg.min_price)
+            self._low = float(cfg.min_price)
+        self._dur_span = float(cfg.max_duration - 1)
+        self._const_alpha = 1.0
+        self._const_dur = float(cfg.fixed_duration) if cfg.duration_rule == "fixed" else 0.0
+
+    def init_rows(self, rows: np.ndarray) -> None:
+        """Write the constant components into ``rows`` (``(m, 3)`` engine actions)."""
+        if self._alpha is None:
+            rows[:, 0] = self._const_alpha
+        if self._dur is None:
+            rows[:, 2] = self._const_dur
+
+    def write(self, rows: np.ndarray, actions: np.ndarray, values: np.ndarray) -> None:
+        """
+        Map ``(m, k)`` clipped normalised actions into ``rows`` (``(m, 3)``, written in place).
+
+        :param rows: the seat's rows of the engine action buffer
+        :param actions: the clipped normalised actions
+        :param values: ``(m,)`` private values (read by shading only)
+        """
+        if self._alpha is not None:
+            rows[:, 0] = actions[:, self._alpha]
+        price = rows[:, 1]
+        np.multiply(actions[:, self._price], self._scale, out=price)
+        if not self._shading:
+            price += self._low
+        elif self._mirror:  # value_high - a * shading_max * (value_high - cost)
+            price *= self._high - values
+            np.subtract(self._high, price, out=price)
+        else:
+            price *= values
+        if self._dur is not None:
+            dur = rows[:, 2]
+            np.multiply(actions[:, self._dur], self._dur_span, out=dur)
+            np.rint(dur, out=dur)
+            dur += 1.0
+
+
 class SeatRunner:
     """
-    One seat of ``n_games`` lock-step games of one :class:`~sb3_draco.envs.game.AuctionGame`, the other seats
-    played by opponents. Shared engine room of :class:`BidderEnv` (``n_games=1``) and ``AuctionVecEnv``.
+    One seat of ``n_games`` games of one :class:`~sb3_draco.envs.game.AuctionGame`, the other seats played by
+    opponents. Shared engine room of :class:`BidderEnv` (``n_games=1``) and ``AuctionVecEnv``.
 
-    ``sync`` decides what one :meth:`step` is when ``n_games > 1`` (the engine steps all games together):
+    ``sync`` decides what one :meth:`step` is:
 
-    * ``"all_free"``: one decision of the seat in every game. The engine steps until the seat is free again in
-      *every* game. A game whose seat is free earlier *idles* meanwhile: the seat backs off for one step at a
-      time (alpha just below its threshold; a seat that cannot back off submits the least competitive price).
-      Exact for ``n_games == 1``; for more games the forced idling is a bias (documented in ``docs/envs.md``).
-    * ``"step"``: exactly one engine step. Games where the seat is occupied report a transition in which the
-      action had no effect (``info["acted"] = False``); exact dynamics, but the learner sees no-op steps.
+    * ``"decision"`` (default): one decision of the seat in every game, exactly the transition a
+      :class:`BidderEnv` on that game produces. The engine steps every game with the seat's actions; then,
+      while the seat is occupied in some games, it steps *only those* games (``AuctionGame.step(actions,
+      active=...)``; the other games do not advance) with the opponents' actions, until the seat is free again
+      in every game. The seat therefore acts in every game at every step (no idling, no forced backoff); the
+      reward of a game is the payoff accumulated over its own engine steps (``info["engine_steps"]``).
+    * ``"step"``: exactly one engine step of every game. Games where the seat is occupied report a transition
+      in which the action had no effect (``info["acted"] = False``): exact dynamics, but the learner sees no-op
+      steps (what a lock-step multi-learner runner needs).
 
     :param config: the game configuration
     :param n_games: number of parallel games
@@ -104,7 +172,7 @@ class SeatRunner:
     :param action_mode: ``"absolute"`` or ``"shading"`` (textbook mode only)
     :param backoff_action: include the backoff decision in the action (default: paper mode yes, textbook no)
     :param seed: seed of the engine and the opponents
-    :param sync: ``"all_free"`` or ``"step"`` (see above)
+    :param sync: ``"decision"`` or ``"step"`` (see above)
     :param max_episode_steps: cut episodes (truncation) after this many view steps; ``None``: game ends only
     :param shading_max: largest shading factor (see :class:`~sb3_draco.envs.actions.ActionMap`)
     :param reverse_shading: reverse-auction shading form, ``"cost"`` or ``"mirror"``
@@ -122,7 +190,7 @@ class SeatRunner:
         action_mode: str = "absolute",
         backoff_action: bool | None = None,
         seed: int | None = None,
-        sync: str = "all_free",
+        sync: str = "decision",
         max_episode_steps: int | None = None,
         shading_max: float | None = None,
         reverse_shading: str = "cost",
@@ -164,7 +232,7 @@ class SeatRunner:
         self.seed = _seed_arg(owner, seed)
 
         self.config = config
-        self.n_games = int(n_games)
+        self.n_games = B = int(n_games)
         self.n_bidders = n
         self.seat = int(seat)
         self.action_map = ActionMap(
@@ -176,16 +244,27 @@ class SeatRunner:
         )
         self.action_mode = action_mode
         self.action_space: spaces.Box = self.action_map.action_space
+        self._action_shape = (B, self.action_map.size)
+        self._writer = _EngineActionWriter(self.action_map)
         low, high = feature_bounds(config)
         self.feature_space = spaces.Box(low=low, high=high, dtype=np.float32)
         self.observation_space: spaces.Box = (
             self.feature_space if self.history is None else history_space(self.feature_space, self.history)
         )
         self.opponent_seats = [s for s in range(n) if s != self.seat]
-        self.game = AuctionGame(config, n_games=self.n_games)
+        self.game = AuctionGame(config, n_games=B)
+        self._textbook = config.textbook
+        self._decision = self.sync == "decision"
+        self._seat_rows = np.arange(B) * n + self.seat
+        self._opp_mask = np.ones((B, n), dtype=bool)
+        self._opp_mask[:, self.seat] = False
+        # A seat is occupied for at most max(duration, backoff) + 1 steps in a row (rules="original": plus the
+        # carry-over of a pending bid, which halves the broker's list every step); this bound is generous.
+        self._max_wait = 4 * (
+            config.max_duration + config.fixed_duration + config.max_backoff_duration + config.game_length + 2
+        )
         self._swap_count = 0
         self.opponents: OpponentSet = self._build_opponents(opponents, None)
-        self._hold_action = self._compute_hold_action()
         self._started = False
         self._alloc_history()
 
@@ -206,24 +285,6 @@ class SeatRunner:
         self._hist: HistoryBuffer | None = (
             HistoryBuffer(self.n_games * self.n_bidders, nu, N_FEATURES) if nu > 0 else None
         )
-
-    def _compute_hold_action(self) -> np.ndarray:
-        """
-        Engine action of the seat while it waits for the other games (``sync="all_free"``): a one-step backoff;
-        a seat that cannot back off submits the least competitive price for one step instead (like
-        ``ScriptedBidder._abstain``).
-        """
-        cfg = self.config
-        worst = cfg.min_price if cfg.forward else cfg.max_price
-        if cfg.rules == "original":
-            # submit iff alpha >= theta ~ TruncNormal on [0, 1]: alpha = 0 always waits exactly one step
-            return np.array([0.0, worst, 1.0])
-        thr = float(cfg.thresholds[self.seat])
-        if thr <= 0.0:
-            return np.array([1.0, worst, 1.0])
-        mbd = float(cfg.max_backoff_duration)
-        # The engine backs off ceil(mbd * (thr - alpha) / thr) >= 1 steps; this alpha gives exactly one.
-        return np.array([thr * (mbd - 0.5) / mbd, worst, 1.0])
 
     def set_opponents(self, opponents: Any) -> None:
         """
@@ -268,8 +329,8 @@ class SeatRunner:
         if seed is not None or not self._started:
             self._full_reset(self.seed if seed is None else seed)
         else:
-            # Episodes end only where the seat is free or will be; finish the seat's service if needed.
-            self._wait_until_free()
+            # Nothing to advance: under sync="decision" every step ends with the seat free in every game, and
+            # under sync="step" an occupied seat's observation is a valid one.
             self._episode_steps[:] = 0
         return self._observation()
 
@@ -282,18 +343,17 @@ class SeatRunner:
         self.opponents.reset(self.config, opp_seed)
         self._free = np.array(self.game.state.free, dtype=bool)
         self._values = np.array(self.game.state.values, dtype=np.float64)
-        self._textbook = self.config.textbook
-        self._pending = np.zeros(self.n_games)
-        self._pushed = np.zeros(self.n_games, dtype=bool)
-        self._hidden = np.zeros(self.n_games, dtype=np.int64)
-        self._reset_windows: np.ndarray | None = None
-        self._actions = np.zeros((self.n_games, self.n_bidders, 3))
-        self._episode_steps = np.zeros(self.n_games, dtype=np.int64)
+        B = self.n_games
+        self._carry = np.zeros(B)  # payoffs booked after an episode's end, before the seat's next decision
+        self._pushed = np.zeros(B, dtype=bool)
+        self._over_windows: np.ndarray | None = None
+        self._actions = np.zeros((B, self.n_bidders, 3))
+        self._writer.init_rows(self._actions[:, self.seat])
+        self._episode_steps = np.zeros(B, dtype=np.int64)
         if self._hist is not None:
             self._hist.reset()
-            push = self._free.copy()
-            push[:, self.seat] = False  # the seat's row is pushed by _observation()
-            self._hist.push(self._obs.reshape(-1, N_FEATURES), push.reshape(-1))
+            # The seat's row is pushed by _observation(), when the view hands it the decision.
+            self._hist.push(self._obs.reshape(-1, N_FEATURES), (self._free & self._opp_mask).reshape(-1))
         self._started = True
 
     # ------------------------------------------------------------------ engine stepping
@@ -302,62 +362,37 @@ class SeatRunner:
             return None
         return self._hist.windows.reshape(self.n_games, self.n_bidders, self._hist.nu, N_FEATURES)
 
-    def _engine_step(self) -> StepResult:
-        """One engine step: opponents act on their free rows, the engine steps, windows are updated."""
-        acts = self._actions
-        deciding = self._free.copy()
-        deciding[:, self.seat] = False
-        self.opponents.fill_actions(acts, self._obs, self._values, deciding, self._windows())
-        res = self.game.step(acts)
-        payoff = res.payoff[:, self.seat]
-        if not np.isfinite(payoff).all():
-            g = int(np.nonzero(~np.isfinite(payoff))[0][0])
-            raise FloatingPointError(
-                f"{self.owner}: the engine returned the non-finite payoff {payoff[g]} for seat {self.seat} of game {g}"
-            )
+    def _engine_step(self, active: np.ndarray | None) -> StepResult:
+        """
+        One engine step of the ``active`` games (all when ``None``): the opponents act on their free rows,
+        the engine steps, the decision windows are updated.
+        """
+        deciding = self._free & self._opp_mask
+        if active is not None:
+            deciding &= active[:, None]
+        self.opponents.fill_actions(self._actions, self._obs, self._values, deciding, self._windows())
+        res = self.game.step(self._actions) if active is None else self.game.step(self._actions, active=active)
         self._obs = res.obs
-        self._free = np.asarray(res.free, dtype=bool)
+        self._free = res.free
         if self._textbook:  # paper mode has no private values (NaN); game.state is not free to build
-            self._values = np.asarray(self.game.state.values, dtype=np.float64)
-        self._pushed[:] = False
-        self._reset_windows = None
-        if self._hist is not None:
-            over = res.game_over.reshape(-1)
+            self._values = self.game.state.values
+        if active is None:
+            self._pushed[:] = False
+        else:
+            self._pushed &= ~active
+        hist = self._hist
+        if hist is not None:
+            over = res.game_over
             if over.any():
-                if res.game_over[:, self.seat].any():
+                if over[:, self.seat].any():
                     # The seat's window at its last decision: the terminal observation is built from it.
-                    self._reset_windows = self._hist.get(self._seat_rows)
-                self._hist.reset(over)
-            push = self._free.copy()
-            push[:, self.seat] = False  # the seat's row is pushed when the view hands it a decision
-            self._hist.push(res.obs.reshape(-1, N_FEATURES), push.reshape(-1))
+                    self._over_windows = hist.get(self._seat_rows)
+                hist.reset(over.reshape(-1))
+            push = self._free & self._opp_mask  # the seat's row is pushed when the view hands it a decision
+            if active is not None:
+                push &= active[:, None]
+            hist.push(res.obs.reshape(-1, N_FEATURES), push.reshape(-1))
         return res
-
-    @property
-    def _seat_rows(self) -> np.ndarray:
-        return np.arange(self.n_games) * self.n_bidders + self.seat
-
-    def _hold_rows(self, rows: np.ndarray) -> None:
-        """Actions of the seat in the games that wait for the others (see ``_compute_hold_action``)."""
-        if rows.any():
-            self._actions[rows, self.seat] = self._hold_action
-
-    def _wait_until_free(self) -> None:
-        """Advance the engine (the seat idling) until the seat is free in every game; payoffs go to pending."""
-        guard = 0
-        while not self._free[:, self.seat].all():
-            self._hold_rows(self._free[:, self.seat])
-            res = self._engine_step()
-            self._pending += res.payoff[:, self.seat]
-            self._hidden += res.game_over[:, self.seat]
-            guard += 1
-            if guard > self._max_wait:
-                raise RuntimeError(f"{self.owner}: seat {self.seat} was not free after {guard} engine steps")
-
-    @property
-    def _max_wait(self) -> int:
-        cfg = self.config
-        return 4 * (cfg.max_duration + cfg.fixed_duration + cfg.max_backoff_duration + cfg.game_length + 2)
 
     # ------------------------------------------------------------------ observations
     def _observation(self) -> np.ndarray:
@@ -392,25 +427,29 @@ class SeatRunner:
     # ------------------------------------------------------------------ step
     def validate_actions(self, actions: Any) -> np.ndarray:
         """Check the shape and finiteness of ``(n_games, action_dim)`` view actions (before clipping)."""
-        shape = (self.n_games, self.action_map.size)
-        try:
-            a = np.asarray(actions, dtype=np.float64)
-        except (TypeError, ValueError):
+        if type(actions) is np.ndarray and actions.dtype == np.float64:
+            a = actions
+        else:
+            try:
+                a = np.asarray(actions, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise ValueError(
+                    f"{self.owner}: action of type {type(actions).__name__} is invalid: must be a numeric array"
+                ) from None
+        if a.shape != self._action_shape:
             raise ValueError(
-                f"{self.owner}: action of type {type(actions).__name__} is invalid: must be a numeric array"
-            ) from None
-        if a.shape != shape:
-            raise ValueError(
-                f"{self.owner}: actions of shape {a.shape} are invalid: expected {shape} "
+                f"{self.owner}: actions of shape {a.shape} are invalid: expected {self._action_shape} "
                 f"(components {self.action_map.components})"
             )
-        bad = ~np.isfinite(a)
-        if bad.any():
-            g, j = (int(i) for i in np.argwhere(bad)[0])
-            raise ValueError(
-                f"{self.owner}: action component {self.action_map.components[j]!r} of game {g} is {a[g, j]}: "
-                "actions must be finite (NaN/inf are reported, never clipped)"
-            )
+        # One reduction detects any NaN/inf (a finite sum that overflows is sorted out by the exact check).
+        if not math.isfinite(np.add.reduce(a, axis=None)):
+            bad = ~np.isfinite(a)
+            if bad.any():
+                g, j = (int(i) for i in np.argwhere(bad)[0])
+                raise ValueError(
+                    f"{self.owner}: action component {self.action_map.components[j]!r} of game {g} is "
+                    f"{a[g, j]}: actions must be finite (NaN/inf are reported, never clipped)"
+                )
         return a
 
     def step(
@@ -422,176 +461,283 @@ class SeatRunner:
         :param actions: ``(n_games, action_dim)`` normalised actions
         :return: observations ``(n_games, *obs_shape)`` (after an episode end: the first observation of the
             next episode), rewards ``(n_games,)``, episode ends ``(n_games,)``, infos (one dict per game) and
-            the last observations of the ended episodes (rows where the episode did not end are zeros)
+            the last observations of the ended episodes, one row per game where the episode ended, in game
+            order (``(k, *obs_shape)``, ``k = dones.sum()``)
         """
         if not self._started:
             raise RuntimeError(f"{self.owner}: call reset() before step()")
-        a = self.validate_actions(actions)
-        clipped = np.clip(a, 0.0, 1.0)
-        n_clipped = np.count_nonzero(clipped != a, axis=1)
-        B, seat = self.n_games, self.seat
-        acted = self._free[:, seat].copy()
-        if acted.any():
-            self._actions[acted, seat] = self.action_map.to_engine(clipped[acted], self._values[acted, seat])
-        decision_values = self._values[:, seat].copy()
+        return self.step_checked(self.validate_actions(actions))
 
-        payoff_acc = self._pending.copy()
-        self._pending[:] = 0.0
-        hidden = self._hidden.copy()
-        self._hidden[:] = 0
-        ext_acc = np.zeros(B)
-        ext_got = np.zeros(B, dtype=bool)
-        in_transition = np.ones(B, dtype=bool)
-        ended = np.zeros(B, dtype=bool)
-        game_payoff = np.zeros(B)
-        jain = np.full(B, np.nan)
-        won = np.zeros(B, dtype=bool)
-        payment = np.zeros(B)
-        bankrupt = np.zeros(B, dtype=bool)
-        n_steps = np.zeros(B, dtype=np.int64)
-        n_idle = np.zeros(B, dtype=np.int64)
-        end_feats = np.zeros((B, N_FEATURES), dtype=np.float32)
-        end_windows = None
-        if self._hist is not None and self.history is not None:
-            end_windows = np.zeros((B, self._hist.nu, N_FEATURES), dtype=np.float32)
-        price = np.full(B, np.nan)
-        backed_off = np.zeros(B, dtype=bool)
-        clearing = np.full(B, np.nan)
-        first = True
-        any_ended = False
+    def step_checked(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]], np.ndarray]:
+        """
+        :meth:`step` for actions already checked by :meth:`validate_actions` (a float64 ``(n_games,
+        action_dim)`` array of finite values); the views call this after their own check.
+
+        :param actions: the checked normalised actions
+        :return: see :meth:`step`
+        """
+        if not self._started:
+            raise RuntimeError(f"{self.owner}: call reset() before step()")
+        B, seat = self.n_games, self.seat
+        clipped = np.minimum(np.maximum(actions, 0.0), 1.0)
+        n_clipped = np.count_nonzero(clipped != actions, axis=1)
+        acted = self._free[:, seat].copy()
+        # Rows of games where the seat is occupied (sync="step") are ignored by the engine.
+        self._writer.write(self._actions[:, seat], clipped, self._values[:, seat])
+        decision_values = self._values[:, seat].copy() if self._textbook else None
+
+        # First engine step: every game, with the seat's actions.
+        res = self._engine_step(None)
+        payoff = self._carry + res.payoff[:, seat]
+        self._carry[:] = 0.0
+        n_steps = np.ones(B, dtype=np.int64)
+        won = res.won[:, seat].copy()
+        payment = res.payment[:, seat].copy()
+        bankrupt = res.bankrupt[:, seat].copy()
+        price = res.price[:, seat].tolist()
+        backed_off = res.backed_off[:, seat].tolist()
+        clearing = np.where(won, res.clearing_price, np.nan) if won.any() else None
+        ended = res.game_over[:, seat].copy()
+        any_ended = bool(ended.any())
+        end = _EpisodeEnds(self) if any_ended else None
+        if end is not None:
+            end.record(res, ended)
+
+        # sync="decision": advance only the games where the seat is occupied, until it is free in all of them.
         guard = 0
-        while True:
-            if not first:
-                hold = ~in_transition & self._free[:, seat]
-                self._hold_rows(hold)
-                n_idle += hold & ~ended
-            res = self._engine_step()
-            p = res.payoff[:, seat]
-            if any_ended:
-                live = ~ended  # games whose episode has not ended earlier in this view step
-                payoff_acc[live] += p[live]
-                self._pending[ended] += p[ended]
-                n_steps += live
-                won |= res.won[:, seat] & live
-                payment[live] += res.payment[live, seat]
-                bankrupt |= res.bankrupt[:, seat] & live
-            else:  # the common case, without masks
-                live = ~ended
-                payoff_acc += p
-                n_steps += 1
-                won |= res.won[:, seat]
-                payment += res.payment[:, seat]
-                bankrupt |= res.bankrupt[:, seat]
-            if first:
-                price = np.where(res.participated[:, seat], res.price[:, seat], np.nan)
-                backed_off = res.backed_off[:, seat].copy()
-                clearing = np.where(res.won[:, seat], res.clearing_price, np.nan)
-            over = res.game_over[:, seat]
-            if over.any():
-                new_end = over & live
-                hidden += over & ended
-                ext = res.extrinsic[:, seat]
-                got = new_end & np.isfinite(ext)
-                ext_acc[got] = ext[got]
-                ext_got |= got
-                game_payoff[new_end] = res.game_payoff[new_end, seat]
-                jain[new_end] = np.where(res.game_end[new_end], res.jain[new_end], np.nan)
-                end_feats[new_end] = res.obs[new_end, seat]
-                if end_windows is not None:
-                    assert self._reset_windows is not None
-                    end_windows[new_end] = self._reset_windows[new_end]
-                ended |= new_end
-                any_ended = True
-            in_transition &= ~(self._free[:, seat] | over)
-            first = False
-            guard += 1
-            if self.sync == "step" or self._free[:, seat].all():
+        while self._decision:
+            wait = ~self._free[:, seat]
+            if not wait.any():
                 break
+            guard += 1
             if guard > self._max_wait:
                 raise RuntimeError(f"{self.owner}: seat {seat} was not free after {guard} engine steps")
+            # The other games do not advance (their rows of the result are neutral); stepping every game
+            # when all of them wait (always with one game) spares the engine the mask.
+            res = self._engine_step(None if wait.all() else wait)
+            p = res.payoff[:, seat]
+            over = res.game_over[:, seat]
+            w = res.won[:, seat]
+            if not any_ended:  # common case, no masks needed
+                payoff += p
+                n_steps += wait
+                payment += res.payment[:, seat]
+                bankrupt |= res.bankrupt[:, seat]
+            else:
+                # rules="original" only: a seat still occupied after its game over (service and pending bids
+                # survive a game end or a bankruptcy). The game runs on until the seat decides again; those
+                # payoffs belong to the next episode and are carried into its first reward.
+                live = wait & ~ended
+                payoff += np.where(live, p, 0.0)
+                self._carry += np.where(ended, p, 0.0)
+                n_steps += live
+                w = w & live
+                payment += np.where(live, res.payment[:, seat], 0.0)
+                bankrupt |= res.bankrupt[:, seat] & live
+            if over.any():
+                if end is None:
+                    end = _EpisodeEnds(self)
+                new_end = over & ~ended
+                end.record(res, new_end)
+                end.hide(res, over & ended)
+                ended |= new_end
+                any_ended = True
+            if w.any():  # rules="original": a carried-over bid of the seat is activated later
+                won |= w
+                if clearing is None:
+                    clearing = np.full(B, np.nan)
+                np.copyto(clearing, res.clearing_price, where=w)
 
+        return self._finish(
+            payoff,
+            n_clipped,
+            acted,
+            decision_values,
+            n_steps,
+            won,
+            payment,
+            bankrupt,
+            price,
+            backed_off,
+            clearing,
+            ended if any_ended else None,
+            end,
+        )
+
+    def _finish(
+        self,
+        payoff: np.ndarray,
+        n_clipped: np.ndarray,
+        acted: np.ndarray,
+        decision_values: np.ndarray | None,
+        n_steps: np.ndarray,
+        won: np.ndarray,
+        payment: np.ndarray,
+        bankrupt: np.ndarray,
+        price: list[float],
+        backed_off: list[bool],
+        clearing: np.ndarray | None,
+        ended: np.ndarray | None,
+        end: _EpisodeEnds | None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]], np.ndarray]:
+        """Episode ends and cuts, observations, rewards and infos of a step."""
+        B, seat = self.n_games, self.seat
         self._episode_steps += 1
-        cut = np.zeros(B, dtype=bool)
+        done = ended
         if self.max_episode_steps is not None:
-            cut = ~ended & (self._episode_steps >= self.max_episode_steps)
-        if cut.any():
-            end_feats[cut] = self._obs[cut, seat]
-            if end_windows is not None:
-                assert self._hist is not None
-                rows = self._seat_rows[cut]
-                end_windows[cut] = self._hist.get(rows)
-                # The cut episode's window is closed: the next episode starts zero-padded.
-                mask = np.zeros(B * self.n_bidders, dtype=bool)
-                mask[rows] = True
-                self._hist.reset(mask)
-                self._pushed[cut] = False
-        done = ended | cut
-        closing = np.zeros((B, *self.observation_space.shape), dtype=np.float32)
-        if done.any():
-            idx = np.nonzero(done)[0]
-            closing[idx] = self._closing_observation(
-                None if end_windows is None else end_windows[idx], end_feats[idx]
-            )
-            self._episode_steps[done] = 0
+            cut = self._episode_steps >= self.max_episode_steps
+            if ended is not None:
+                cut &= ~ended
+            if cut.any():
+                if end is None:
+                    end = _EpisodeEnds(self)
+                end.feats[cut] = self._obs[cut, seat]
+                if end.windows is not None:
+                    assert self._hist is not None
+                    rows = self._seat_rows[cut]
+                    end.windows[cut] = self._hist.get(rows)
+                    # The cut episode's window is closed: the next episode starts zero-padded.
+                    mask = np.zeros(B * self.n_bidders, dtype=bool)
+                    mask[rows] = True
+                    self._hist.reset(mask)
+                    self._pushed[cut] = False
+                done = cut if done is None else done | cut
+        if done is None:
+            done = np.zeros(B, dtype=bool)
+            closing = _NO_ROWS
+        elif done.any():
+            assert end is not None
+            idx = np.flatnonzero(done)
+            closing = self._closing_observation(None if end.windows is None else end.windows[idx], end.feats[idx])
+            self._episode_steps[idx] = 0
+        else:
+            closing = _NO_ROWS
 
         obs = self._observation()
-        if self.reward_mode == "payoff":
-            reward = payoff_acc
-        elif self.reward_mode == "payoff+extrinsic":
-            reward = payoff_acc + ext_acc
+        mode = self.reward_mode
+        if mode == "payoff":
+            reward = payoff
+        elif end is None:
+            reward = payoff if mode == "payoff+extrinsic" else np.zeros(B)
+        elif mode == "payoff+extrinsic":
+            reward = payoff + end.ext
         else:
-            reward = ext_acc
-        if not np.isfinite(reward).all():
-            g = int(np.nonzero(~np.isfinite(reward))[0][0])
-            raise FloatingPointError(
-                f"{self.owner}: non-finite reward {reward[g]} in game {g} (payoff {payoff_acc[g]}, extrinsic "
-                f"signal {ext_acc[g]})"
-            )
+            reward = end.ext.copy()
+        # One reduction detects any NaN/inf (a finite sum that overflows is sorted out by the exact check).
+        check = np.add.reduce(payoff) if reward is payoff else np.add.reduce(payoff) + np.add.reduce(reward)
+        if not math.isfinite(check):
+            bad = ~(np.isfinite(payoff) & np.isfinite(reward))
+            if bad.any():
+                g = int(np.flatnonzero(bad)[0])
+                raise FloatingPointError(
+                    f"{self.owner}: non-finite reward {reward[g]} for seat {seat} of game {g} (engine payoff "
+                    f"{payoff[g]}, extrinsic signal {0.0 if end is None else end.ext[g]})"
+                )
 
         # Built from Python lists: per-element numpy scalar conversion dominates for thousands of games.
-        prices = [None if p != p else p for p in price.tolist()]  # NaN (not submitted) -> None
         infos: list[dict[str, Any]] = [
             {
                 "won": w,
                 "payment": pay,
-                "price": pr,
+                "price": None if pr != pr else pr,  # NaN: not submitted
                 "backed_off": bo,
                 "bankrupt": bk,
                 "payoff": po,
                 "clipped_action": nc,
                 "engine_steps": ns,
-                "idle_steps": ni,
                 "acted": ac,
             }
-            for w, pay, pr, bo, bk, po, nc, ns, ni, ac in zip(
+            for w, pay, pr, bo, bk, po, nc, ns, ac in zip(
                 won.tolist(),
                 payment.tolist(),
-                prices,
-                backed_off.tolist(),
+                price,
+                backed_off,
                 bankrupt.tolist(),
-                payoff_acc.tolist(),
+                payoff.tolist(),
                 n_clipped.tolist(),
                 n_steps.tolist(),
-                n_idle.tolist(),
                 acted.tolist(),
             )
         ]
-        if self.config.textbook:
+        if decision_values is not None:
             for info, v in zip(infos, decision_values.tolist()):
                 info["value"] = v
-        for g in np.nonzero(~np.isnan(clearing))[0].tolist():
-            infos[g]["clearing_price"] = float(clearing[g])
-        for g in np.nonzero(ended)[0].tolist():
-            info = infos[g]
-            info["game_over"] = True
-            info["game_payoff"] = float(game_payoff[g])
-            if ext_got[g]:
-                info["extrinsic_reward"] = float(ext_acc[g])
-            if not np.isnan(jain[g]):
-                info["jain"] = float(jain[g])
-        for g in np.nonzero(hidden)[0].tolist():
-            infos[g]["hidden_game_overs"] = int(hidden[g])
+        if clearing is not None:
+            for g in np.flatnonzero(won).tolist():
+                infos[g]["clearing_price"] = float(clearing[g])
+        if end is not None:
+            end.write(infos, ended)
         return obs, reward, done, infos, closing
+
+
+_NO_ROWS = np.zeros(0, dtype=np.float32)
+
+
+class _EpisodeEnds:
+    """
+    What a step records about the episodes that end in it (allocated only when one ends or is cut).
+
+    :param runner: the runner whose step this is
+    """
+
+    def __init__(self, runner: SeatRunner) -> None:
+        B = runner.n_games
+        self.seat = runner.seat
+        self.runner = runner
+        self.game_payoff = np.zeros(B)
+        self.ext = np.zeros(B)
+        self.ext_got = np.zeros(B, dtype=bool)
+        self.jain = np.full(B, np.nan)
+        self.feats = np.zeros((B, N_FEATURES), dtype=np.float32)
+        self.windows: np.ndarray | None = None
+        if runner.history is not None:
+            assert runner._hist is not None
+            self.windows = np.zeros((B, runner._hist.nu, N_FEATURES), dtype=np.float32)
+        self.hidden: dict[int, list[float]] = {}
+
+    def record(self, res: StepResult, rows: np.ndarray) -> None:
+        """The episodes of ``rows`` end at this engine step (the seat's game over)."""
+        if not rows.any():
+            return
+        seat = self.seat
+        ext = res.extrinsic[:, seat]
+        got = rows & np.isfinite(ext)
+        self.ext[got] = ext[got]
+        self.ext_got |= got
+        self.game_payoff[rows] = res.game_payoff[rows, seat]
+        self.jain[rows] = np.where(res.game_end[rows], res.jain[rows], np.nan)
+        self.feats[rows] = res.obs[rows, seat]
+        if self.windows is not None:
+            assert self.runner._over_windows is not None
+            self.windows[rows] = self.runner._over_windows[rows]
+
+    def hide(self, res: StepResult, rows: np.ndarray) -> None:
+        """
+        Game overs of ``rows`` after their episode has ended in this step (rules="original" only: the seat is
+        still occupied after its first game over). Such a game has no decision of the seat, so it has no
+        transition to end: it is reported in ``info["hidden_game_overs"]`` (and its payoff in
+        ``info["hidden_game_payoffs"]``) and the payoffs carried towards the next episode restart from 0.
+        """
+        for g in np.flatnonzero(rows).tolist():
+            self.hidden.setdefault(g, []).append(float(res.game_payoff[g, self.seat]))
+            self.runner._carry[g] = 0.0
+
+    def write(self, infos: list[dict[str, Any]], ended: np.ndarray | None) -> None:
+        """Add the episode-end keys to the infos of the games whose episode ended (not the cut ones)."""
+        if ended is not None:
+            for g in np.flatnonzero(ended).tolist():
+                info = infos[g]
+                info["game_over"] = True
+                info["game_payoff"] = float(self.game_payoff[g])
+                if self.ext_got[g]:
+                    info["extrinsic_reward"] = float(self.ext[g])
+                if not np.isnan(self.jain[g]):
+                    info["jain"] = float(self.jain[g])
+        for g, payoffs in self.hidden.items():
+            infos[g]["hidden_game_overs"] = len(payoffs)
+            infos[g]["hidden_game_payoffs"] = payoffs
 
 
 class BidderEnv(gym.Env):
@@ -661,7 +807,7 @@ class BidderEnv(gym.Env):
             action_mode=action_mode,
             backoff_action=backoff_action,
             seed=seed,
-            sync="all_free",
+            sync="decision",
             max_episode_steps=max_episode_steps,
             shading_max=shading_max,
             reverse_shading=reverse_shading,
@@ -669,6 +815,7 @@ class BidderEnv(gym.Env):
         )
         self.observation_space = self._runner.observation_space
         self.action_space = self._runner.action_space
+        self._action_shape = self.action_space.shape
         self._seed = self._runner.seed
 
     # ------------------------------------------------------------------ properties
@@ -729,18 +876,32 @@ class BidderEnv(gym.Env):
         :return: observation, reward, terminated (always False), truncated (game end of the seat or
             ``max_episode_steps``), info
         """
-        a = np.asarray(action, dtype=np.float64) if not isinstance(action, np.ndarray) else action
-        if a.shape != self.action_space.shape:
+        if type(action) is np.ndarray and action.dtype == np.float64:
+            a = action
+        else:
+            try:
+                a = np.asarray(action, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise ValueError(
+                    f"BidderEnv: action of type {type(action).__name__} is invalid: must be a numeric array"
+                ) from None
+        if a.shape != self._action_shape:
             raise ValueError(
-                f"BidderEnv: action of shape {np.shape(action)} is invalid: expected {self.action_space.shape} "
+                f"BidderEnv: action of shape {np.shape(action)} is invalid: expected {self._action_shape} "
                 f"(components {self._runner.action_map.components})"
             )
-        obs, reward, done, infos, terminal = self._runner.step(a[None])
-        info = infos[0]
+        # One reduction detects any NaN/inf (a finite sum that overflows is sorted out by the exact check).
+        if not math.isfinite(np.add.reduce(a)) and not np.isfinite(a).all():
+            j = int(np.flatnonzero(~np.isfinite(a))[0])
+            raise ValueError(
+                f"BidderEnv: action component {self._runner.action_map.components[j]!r} is {a[j]}: actions must "
+                "be finite (NaN/inf are reported, never clipped)"
+            )
+        obs, reward, done, infos, terminal = self._runner.step_checked(a[None])
         if done[0]:
             # gymnasium: the episode's last observation is returned; reset() then starts the next episode.
-            return terminal[0], float(reward[0]), False, True, info
-        return obs[0], float(reward[0]), False, False, info
+            return terminal[0], float(reward[0]), False, True, infos[0]
+        return obs[0], float(reward[0]), False, False, infos[0]
 
     def set_opponents(self, opponents: Any) -> None:
         """

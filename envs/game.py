@@ -331,6 +331,7 @@ class AuctionGame:
         self._c_nan = _constant((n, B), np.nan, np.float64)
         self._c_zero = _constant((n, B), 0.0, np.float64)
         self._c_false_b = _constant((B,), False, bool)
+        self._tmp = np.empty((7, n, B))
         self._c_nan_b = _constant((B,), np.nan, np.float64)
 
     def _init_state(self) -> None:
@@ -447,7 +448,9 @@ class AuctionGame:
             self._rule.score(price, dur, self._forward), eligible, self._rng, 0
         )
         has = winner >= 0
-        won_f = won.astype(np.float64)
+        tmp = self._tmp  # scratch buffers: fresh large arrays cost page faults on every step
+        won_f = tmp[0]
+        np.copyto(won_f, won)
         cols = self._cols
         # Winner's bid and duration (0 where nobody won).
         bid_w = price[winner, cols] * has
@@ -470,7 +473,8 @@ class AuctionGame:
             win_payoff, payment = paper_win_payoff(self._forward, bid_w, clearing, d_w)
 
         # Payoff: carrying cost for all, joining + entry for participants, backoff cost, winner's payoff.
-        submit_f = submit.astype(np.float64)
+        submit_f = tmp[1]
+        np.copyto(submit_f, submit)
         if self._cost_submit != self._cost_idle:
             payoff = submit_f * (self._cost_submit - self._cost_idle)
             payoff += self._cost_idle
@@ -491,15 +495,16 @@ class AuctionGame:
         any_bankrupt = False
         if self._finite_reserve:
             reserve = self._reserve
-            new_reserve = reserve + payoff
+            new_reserve = np.add(reserve, payoff, out=tmp[2])
             if np.minimum.reduce(new_reserve, axis=None) <= 0.0:
                 any_bankrupt = True
                 bankrupt = new_reserve <= 0.0
-                bankrupt_f = bankrupt.astype(np.float64)
+                bankrupt_f = tmp[3]
+                np.copyto(bankrupt_f, bankrupt)
                 if cfg.bankruptcy_penalty:
                     payoff -= bankrupt_f * cfg.bankruptcy_penalty
                     # From the old reserve again (the same value where payoff did not change): exact conservation.
-                    new_reserve = reserve + payoff
+                    np.add(reserve, payoff, out=new_reserve)
 
         since = self._since
         since *= ~free  # a seat that decided this step starts a new accumulation
@@ -518,7 +523,7 @@ class AuctionGame:
             rel_w += has * (d_w + s_next - rel_w)
             release[0][winner, cols] = rel_w
         if self._backoff_possible:
-            left = alpha * self._bo_c
+            left = np.multiply(alpha, self._bo_c, out=tmp[4])
             left += self._bo_off
             np.floor(left, out=left)  # -(k - 1)
             np.subtract(s_next, left, out=left)
@@ -545,7 +550,7 @@ class AuctionGame:
                 self._restart_paper()
             else:
                 # Float masks: same-dtype multiplies are much faster than bool * float on large arrays.
-                keep = 1.0 - bankrupt_f
+                keep = np.subtract(1.0, bankrupt_f, out=tmp[5])
                 if self._finite_reserve:
                     refill = cfg.initial_reserve - new_reserve
                     refill *= bankrupt_f  # exact: x * 1 = x; x * 0 = +-0
@@ -555,7 +560,7 @@ class AuctionGame:
         if self._finite_reserve:
             np.copyto(self._reserve, new_reserve)
 
-        busy_until = np.maximum(release[0], release[1])
+        busy_until = np.maximum(release[0], release[1], out=tmp[6])
         free_next = busy_until <= s_next
         self._free = free_next
         game = self._game

@@ -155,8 +155,8 @@ def select_winner(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Best eligible score per game; ties broken uniformly at random.
 
-    Uniform keys are drawn (once, from ``rng``) only for the games that have a tie; the tied seat with the
-    largest key wins, so every tied seat wins with the same probability.
+    When some game has a tie, one uniform key per seat is drawn (once per call, from ``rng``); the tied seat
+    with the largest key wins, so every tied seat wins with the same probability.
 
     :param scores: scores, seats along ``axis`` (values of ineligible seats are ignored, they may be NaN)
     :param eligible: bool, same shape
@@ -187,14 +187,16 @@ def select_winner(
     won = masked == best
     won &= eligible_f
     has = best != -np.inf
-    # A tie exists iff more seats reach the best score than there are games with an eligible seat.
-    if np.count_nonzero(won) != np.count_nonzero(has):
-        flat_won = won.reshape(n, -1)
-        tie_games = np.flatnonzero(np.add.reduce(flat_won, axis=0) > 1)
-        tied = flat_won[:, tie_games]
-        keys = np.where(tied, rng.random(tied.shape), -1.0)
-        pick = keys.argmax(axis=0)
-        flat_won[:, tie_games] = np.arange(n)[:, None] == pick
+    n_games_with_bid = np.count_nonzero(has)
+    if np.count_nonzero(won) != n_games_with_bid:  # some game has a tie
+        # The tied seat with the largest uniform key wins (uniform among the tied); keys are drawn once.
+        keys = rng.random(won.shape)
+        keys += 1.0
+        keys *= won
+        won = keys == np.maximum.reduce(keys, axis=0)
+        won &= has
+        if np.count_nonzero(won) != n_games_with_bid:  # equal keys (probability ~1e-16): keep the first
+            won &= np.cumsum(won, axis=0) == 1
     if won[0].size < _LARGE:  # argmax along the short seat axis is fast for few games
         first = won.argmax(axis=0)
     else:  # ... and slow for many: one-hot -> index by a weighted sum

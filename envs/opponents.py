@@ -19,6 +19,7 @@ that object controls (one SB3 ``predict`` for 5 seats x 64 games instead of 320)
 from __future__ import annotations
 
 import copy
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
@@ -313,6 +314,7 @@ class OpponentSet:
         self.groups: list[tuple[Opponent, np.ndarray]] = [
             (opp, np.asarray(s, dtype=np.int64)) for opp, s in groups.values()
         ]
+        self._layouts: dict[int, list[tuple[Opponent, np.ndarray, np.ndarray, np.ndarray]]] = {}
 
     def __len__(self) -> int:
         return len(self.opponents)
@@ -366,13 +368,10 @@ class OpponentSet:
         :param deciding: ``(B, n)`` bool, the rows that decide now (free seats of games being stepped)
         :param windows: ``(B, n, nu, F)`` decision windows (needed when some opponent reads history)
         """
-        for opp, seats in self.groups:
+        for opp, seats, all_games, all_cols in self._layout(deciding.shape[0]):
             sub = deciding[:, seats]
-            if sub.all():
-                # Common case (every seat of the object free): the rows in (game, seat) order, no index search.
-                B = deciding.shape[0]
-                games = np.repeat(np.arange(B), seats.size)
-                cols = np.tile(seats, B)
+            if sub.all():  # common case: every row of the object decides, in (game, seat) order
+                games, cols = all_games, all_cols
             else:
                 games, idx = np.nonzero(sub)
                 if games.size == 0:
@@ -384,19 +383,31 @@ class OpponentSet:
                     raise RuntimeError(f"opponent {opp.name} reads history but the view keeps no windows")
                 win = windows[games, cols]
             act = opp.act(obs[games, cols], win, values[games, cols])
-            act = np.asarray(act, dtype=np.float64)
+            if type(act) is not np.ndarray or act.dtype != np.float64:
+                act = np.asarray(act, dtype=np.float64)
             if act.shape != (games.size, 3):
                 raise ValueError(
                     f"opponent {opp.name} (seats {seats.tolist()}) returned engine actions of shape {act.shape}: "
                     f"expected ({games.size}, 3)"
                 )
-            if not np.isfinite(act[:, :2]).all():
+            # One reduction detects any NaN/inf (a finite sum that overflows is sorted out by the exact check).
+            if not math.isfinite(np.add.reduce(act[:, :2], axis=None)) and not np.isfinite(act[:, :2]).all():
                 row = int(np.nonzero(~np.isfinite(act[:, :2]).all(axis=1))[0][0])
                 raise ValueError(
                     f"opponent {opp.name} at seat {int(cols[row])} of game {int(games[row])} returned the non-finite "
                     f"engine action {act[row].tolist()}"
                 )
             out[games, cols] = act
+
+    def _layout(self, n_games: int) -> list[tuple[Opponent, np.ndarray, np.ndarray, np.ndarray]]:
+        """Per object: its seats and the (game, seat) index arrays of all its rows (cached per ``n_games``)."""
+        cached = self._layouts.get(n_games)
+        if cached is None:
+            games = np.arange(n_games)
+            cached = self._layouts[n_games] = [
+                (opp, seats, np.repeat(games, seats.size), np.tile(seats, n_games)) for opp, seats in self.groups
+            ]
+        return cached
 
 
 def make_opponents(

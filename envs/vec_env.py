@@ -3,16 +3,15 @@
 A model trains on many games at once without any Python loop over games: every ``step_wait`` makes one call
 per opponent object and engine step for all games together.
 
-The engine steps all games in lock-step and cannot pause a game, so "one decision per game" needs a rule for
-games whose seat becomes free before the others (``sync``, see :class:`~sb3_draco.envs.bidder_env.SeatRunner`
-and ``docs/envs.md``):
+What one step is (``sync``, see :class:`~sb3_draco.envs.bidder_env.SeatRunner` and ``docs/envs.md``):
 
-* ``sync="all_free"`` (default): each step is one decision of the seat in every game; the engine steps until
-  the seat is free again in all games, and games that are ready earlier idle (one-step backoffs). Exact when
-  nothing occupies the seat (textbook presets) and for ``n_games=1``; otherwise the forced idling is a
-  documented bias that grows with ``n_games`` and the service/backoff durations.
-* ``sync="step"``: each step is one engine step; games where the seat is occupied report a transition whose
-  action had no effect (``info["acted"] = False``). Exact game dynamics, at the price of no-op transitions.
+* ``sync="decision"`` (default): one decision of the seat in every game, exactly the transition a
+  ``BidderEnv`` on that game produces. The engine steps every game with the seat's actions, then steps only the
+  games where the seat is occupied (the others do not advance) until the seat is free again in all of them;
+  the seat acts in every game at every step.
+* ``sync="step"``: one engine step of every game; games where the seat is occupied report a transition whose
+  action had no effect (``info["acted"] = False``). Exact game dynamics, at the price of no-op transitions;
+  this is the lock-step view a multi-learner runner needs.
 
 Episode ends (the seat's game over) are SB3-style auto-resets: ``dones[i] = True``,
 ``infos[i]["terminal_observation"]``, ``infos[i]["TimeLimit.truncated"] = True`` (continuing task: SB3
@@ -52,7 +51,7 @@ class AuctionVecEnv(VecEnv):
     :param backoff_action: include the backoff decision in the action (default: paper yes, textbook no)
     :param seed: seed of the engine and the opponents; ``seed(s)`` before ``reset()`` overrides it (the one
         engine takes ``s``; the list SB3's ``seed`` returns, ``s + i``, is informative only)
-    :param sync: ``"all_free"`` or ``"step"`` (see the module doc)
+    :param sync: ``"decision"`` or ``"step"`` (see the module doc)
     :param max_episode_steps: additionally truncate episodes after this many steps (per game)
     :param shading_max: largest shading factor (``action_mode="shading"``)
     :param reverse_shading: reverse-auction shading form, ``"cost"`` or ``"mirror"``
@@ -70,7 +69,7 @@ class AuctionVecEnv(VecEnv):
         action_mode: str = "absolute",
         backoff_action: bool | None = None,
         seed: int | None = None,
-        sync: str = "all_free",
+        sync: str = "decision",
         max_episode_steps: int | None = None,
         shading_max: float | None = None,
         reverse_shading: str = "cost",
@@ -120,7 +119,7 @@ class AuctionVecEnv(VecEnv):
 
     @property
     def sync(self) -> str:
-        """The synchronisation rule of the lock-step games."""
+        """What one step is: ``"decision"`` (one decision of the seat per game) or ``"step"`` (one engine step)."""
         return self._runner.sync
 
     @property
@@ -171,10 +170,12 @@ class AuctionVecEnv(VecEnv):
         if self._pending_actions is None:
             raise RuntimeError("AuctionVecEnv: step_async() must be called before step_wait()")
         actions, self._pending_actions = self._pending_actions, None
-        obs, reward, done, infos, closing = self._runner.step(actions)
-        for i in np.nonzero(done)[0]:
-            infos[i]["terminal_observation"] = closing[i]
-            infos[i]["TimeLimit.truncated"] = True
+        obs, reward, done, infos, closing = self._runner.step_checked(actions)
+        if closing.size:
+            for k, i in enumerate(np.flatnonzero(done).tolist()):
+                info = infos[i]
+                info["terminal_observation"] = closing[k]
+                info["TimeLimit.truncated"] = True
         return obs, reward.astype(np.float32), done, infos
 
     def close(self) -> None:

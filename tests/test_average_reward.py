@@ -70,11 +70,15 @@ def test_non_finite_reward_raises() -> None:
 
 def test_td_error_hand_numbers() -> None:
     # delta = r - r_bar + V(S') - V(S) = 1 - 0.5 + 3 - 2 = 1.5; with a true terminal state V(S') = 0.
-    assert differential_td_errors(np.array([1.0]), np.array([2.0]), np.array([3.0]), 0.5)[0] == pytest.approx(1.5)
+    assert differential_td_errors(np.array([1.0]), np.array([2.0]), np.array([3.0]), 0.5)[0] == pytest.approx(
+        1.5
+    )
     terminal = differential_td_errors(np.array([1.0]), np.array([2.0]), np.array([3.0]), 0.5, np.array([0.0]))
     assert terminal[0] == pytest.approx(-1.5)
     # Per-step baselines broadcast over envs.
-    deltas = differential_td_errors(np.ones((2, 2)), np.zeros((2, 2)), np.zeros((2, 2)), np.array([0.25, 0.75]))
+    deltas = differential_td_errors(
+        np.ones((2, 2)), np.zeros((2, 2)), np.zeros((2, 2)), np.array([0.25, 0.75])
+    )
     np.testing.assert_allclose(deltas, [[0.75, 0.75], [0.25, 0.25]])
 
 

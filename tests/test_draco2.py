@@ -18,7 +18,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from sb3_draco import DRACO2
 from sb3_draco.common.nan_guard import NonFiniteError
-from sb3_draco.draco2.draco2 import RunningScale, credit_windows
+from sb3_draco.draco2.draco2 import RunningScale, credit_window_ends, credit_windows
 
 GAME_LENGTH = 8
 NU = 4  # history length of the test observations
@@ -59,7 +59,9 @@ class SignalEnv(gym.Env):
         self._obs = self.np_random.uniform(-1.0, 1.0, size=3).astype(np.float32)
         return self._obs
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
         self._t = 0
         self._game_payoff = 0.0
@@ -94,19 +96,23 @@ def make_env(history: bool = False, **kwargs: Any) -> gym.Env:
 def tiny_kwargs(policy: str, **overrides: Any) -> dict[str, Any]:
     policy_kwargs: dict[str, Any] = {"net_arch": [16], "log_diag_init": -1.0}
     if policy == "DracoPolicy":
-        policy_kwargs["features_extractor_kwargs"] = {"features_dim": 16, "filter_widths": (1, 2), "n_filters": 4}
-    kwargs: dict[str, Any] = dict(
-        n_steps=16,
-        nu=3,
-        curiosity_kwargs={"hidden_dim": 16},
-        credit_kwargs={"hidden_dim": 16},
-        fsp_kwargs={"psi_net_arch": (16,)},
-        fsp_batch_size=16,
-        fsp_gradient_steps=1,
-        policy_kwargs=policy_kwargs,
-        seed=0,
-        device="cpu",
-    )
+        policy_kwargs["features_extractor_kwargs"] = {
+            "features_dim": 16,
+            "filter_widths": (1, 2),
+            "n_filters": 4,
+        }
+    kwargs: dict[str, Any] = {
+        "n_steps": 16,
+        "nu": 3,
+        "curiosity_kwargs": {"hidden_dim": 16},
+        "credit_kwargs": {"hidden_dim": 16},
+        "fsp_kwargs": {"psi_net_arch": (16,)},
+        "fsp_batch_size": 16,
+        "fsp_gradient_steps": 1,
+        "policy_kwargs": policy_kwargs,
+        "seed": 0,
+        "device": "cpu",
+    }
     kwargs.update(overrides)
     return kwargs
 
@@ -137,7 +143,16 @@ class Capture(BaseCallback):
         model = self.model
         assert isinstance(model, DRACO2)
         buf = model.rollout_buffer
-        names = ("advantages", "returns", "rewards", "values", "payoffs", "extrinsic", "episode_ends", "br_mask")
+        names = (
+            "advantages",
+            "returns",
+            "rewards",
+            "values",
+            "payoffs",
+            "extrinsic",
+            "episode_ends",
+            "br_mask",
+        )
         data = {name: np.array(getattr(buf, name), copy=True) for name in names}
         data["next_observations"] = buf.next_observations.copy()
         data["observations"] = buf.observations.copy()
@@ -145,8 +160,12 @@ class Capture(BaseCallback):
         # Values with the parameters that collected the rollout (train() has not run yet).
         with th.no_grad():
             obs_shape = buf.obs_shape
-            data["v_next"] = model.policy.predict_values(th.as_tensor(buf.next_observations.reshape(-1, *obs_shape)))
-            data["v_now"] = model.policy.predict_values(th.as_tensor(buf.observations.reshape(-1, *obs_shape)))
+            data["v_next"] = model.policy.predict_values(
+                th.as_tensor(buf.next_observations.reshape(-1, *obs_shape))
+            )
+            data["v_now"] = model.policy.predict_values(
+                th.as_tensor(buf.observations.reshape(-1, *obs_shape))
+            )
         self.rollouts.append(data)
 
 
@@ -186,6 +205,7 @@ def test_run(variant: str, policy: str, n_envs: int) -> None:
     assert np.all((action >= 0.0) & (action <= 1.0))
 
 
+@pytest.mark.filterwarnings("ignore:rich is experimental")
 def test_stock_actor_critic_policy_and_progress_bar() -> None:
     model = DRACO2(ActorCriticPolicy, vec_env(1), variant="dra", **tiny_kwargs("MlpPolicy", policy_kwargs={}))
     model.learn(32, progress_bar=True)
@@ -217,7 +237,7 @@ def test_evaluate_policy_and_eval_callback() -> None:
 
 def test_vec_normalize() -> None:
     env = VecNormalize(vec_env(2), norm_obs=True, norm_reward=False)
-    model = DRACO2("MlpPolicy", env, variant="dra", **tiny_kwargs("MlpPolicy"))
+    model = DRACO2("MlpPolicy", env, variant="dra", **tiny_kwargs("MlpPolicy", gae_lambda=0.95))
     model.learn(64)
     assert model.get_vec_normalize_env() is env
     assert env.obs_rms.count > 1
@@ -246,7 +266,9 @@ def test_seeded_runs_are_identical() -> None:
             assert th.equal(value, params[1][name][key]), f"{name}.{key}"
     other = DRACO2("MlpPolicy", vec_env(2, seed=3), variant="dra", **tiny_kwargs("MlpPolicy", seed=4))
     other.learn(96)
-    assert not th.equal(other.get_parameters()["policy"]["action_net.weight"], params[0]["policy"]["action_net.weight"])
+    assert not th.equal(
+        other.get_parameters()["policy"]["action_net.weight"], params[0]["policy"]["action_net.weight"]
+    )
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -301,7 +323,9 @@ def test_extrinsic_weight_adds_the_signal_at_its_step() -> None:
     np.testing.assert_allclose(data["rewards"], expected, rtol=1e-5)
     # The signal is the game's summed payoff in this env.
     first_end = int(np.flatnonzero(signal[:, 0])[0])
-    assert data["extrinsic"][first_end, 0] == pytest.approx(data["payoffs"][: first_end + 1, 0].sum(), rel=1e-5)
+    assert data["extrinsic"][first_end, 0] == pytest.approx(
+        data["payoffs"][: first_end + 1, 0].sum(), rel=1e-5
+    )
 
 
 @pytest.mark.parametrize("variant", ["cur", "dra"])
@@ -325,7 +349,9 @@ def test_fsp_mask_correction_zeroes_psi_rows() -> None:
 
 
 def test_fsp_importance_correction_and_harmonic_eta() -> None:
-    model = DRACO2("MlpPolicy", vec_env(1), variant="sht", **tiny_kwargs("MlpPolicy", fsp_correction="importance"))
+    model = DRACO2(
+        "MlpPolicy", vec_env(1), variant="sht", **tiny_kwargs("MlpPolicy", fsp_correction="importance")
+    )
     model.learn(48)
     values = model.logger.name_to_value
     assert values["train/fsp_importance_weight_max"] <= 1.0 / values["train/eta"] + 1e-6
@@ -359,6 +385,46 @@ def test_credit_windows_stop_at_game_boundaries() -> None:
     assert mask[..., -1].all()
     with pytest.raises(ValueError, match="nu - 1 \\+ n_steps"):
         credit_windows(valid[:, 1:], ends[:, 1:], n_steps, nu)
+
+
+def test_credit_window_ends_cover_each_step_once() -> None:
+    episode_ends = np.zeros((7, 1))
+    episode_ends[1] = 1.0
+    is_end, owner = credit_window_ends(episode_ends, nu=3)
+    # Ends: the game end (t=1), the rollout end (t=6) and every 3 steps before it (t=3, t=0).
+    np.testing.assert_array_equal(np.flatnonzero(is_end[:, 0]), [0, 1, 3, 6])
+    np.testing.assert_array_equal(owner[:, 0], [0, 1, 3, 3, 6, 6, 6])
+    assert np.all((owner >= np.arange(7)[:, None]) & (owner - np.arange(7)[:, None] <= 2))
+
+
+class CreditProbe(BaseCallback):
+    """Runs the credit multipliers on the processed rollout (a second time) and keeps them."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.multipliers: list[np.ndarray] = []
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        model = self.model
+        assert isinstance(model, DRACO2)
+        buf = model.rollout_buffer
+        self.multipliers.append(model._credit_multipliers(buf, buf.scaled_payoffs.astype(np.float64), {}))
+
+
+def test_credit_multipliers_are_one_under_uniform_attention() -> None:
+    probe = CreditProbe()
+    # With a zero learning rate the assigner stays at its exactly uniform initial attention.
+    frozen = DRACO2("MlpPolicy", vec_env(2), variant="dra", **tiny_kwargs("MlpPolicy", credit_learning_rate=0.0))
+    frozen.learn(64, callback=probe)
+    np.testing.assert_allclose(np.concatenate(probe.multipliers), 1.0, rtol=1e-5)
+    probe = CreditProbe()
+    trained = DRACO2("MlpPolicy", vec_env(2), variant="dra", **tiny_kwargs("MlpPolicy", credit_learning_rate=0.05))
+    trained.learn(160, callback=probe)
+    last = probe.multipliers[-1]
+    assert np.all(np.isfinite(last)) and np.all(last >= 0.0) and not np.allclose(last, 1.0)
 
 
 def test_running_scale() -> None:
@@ -436,5 +502,5 @@ def test_diverged_loss_is_reported() -> None:
     model.learn(16)
     with th.no_grad():
         model.policy.value_net.weight.fill_(float("inf"))  # type: ignore[union-attr]
-    with pytest.raises(ValueError, match="non-finite|NaN|inf"):
+    with pytest.raises(NonFiniteError, match=r"critic values V\(S_t\)"):
         model.learn(16, reset_num_timesteps=False)

@@ -96,10 +96,16 @@ def test_learns_truthful_bidding_in_second_price(variant: str) -> None:
     checkpoints = Checkpoints(TOTAL_STEPS // 10)
     model.learn(TOTAL_STEPS, callback=checkpoints)
     slope, eps = evaluate_bidding(model)
-    first = next((steps for steps, s, e in checkpoints.history if passes(s, e)), None)
+    history = checkpoints.history
+    first = next((steps for steps, s, e in history if passes(s, e)), None)
+    # The earliest checkpoint from which every later checkpoint passes as well.
+    stable = next(
+        (history[i][0] for i in range(len(history)) if all(passes(s, e) for _, s, e in history[i:])), None
+    )
     print(
-        f"\nDRACO2-{variant}: final slope {slope:.3f}, eps_rel {eps:.4f}; criteria first met at {first} steps; "
-        f"checkpoints {[(n, round(s, 3), round(e, 4)) for n, s, e in checkpoints.history]}"
+        f"\nDRACO2-{variant}: final slope {slope:.3f}, eps_rel {eps:.4f}; criteria first met at {first} steps, "
+        f"held at every checkpoint from {stable} steps on; "
+        f"checkpoints {[(n, round(s, 3), round(e, 4)) for n, s, e in history]}"
     )
     assert abs(slope - 1.0) <= 0.10, f"bid/value slope {slope:.3f} not within 10% of 1"
     assert eps < 0.05, f"relative utility loss {eps:.4f} >= 0.05"

@@ -55,7 +55,9 @@ def assert_same_state(a: DRACO2, b: DRACO2) -> None:
 @pytest.mark.parametrize(("variant", "policy"), CASES)
 def test_save_load_round_trip(tmp_path: pathlib.Path, variant: str, policy: str) -> None:
     history = policy == "DracoPolicy"
-    model = DRACO2(policy, vec_env(2, history=history), variant=variant, **tiny_kwargs(policy, eta_schedule=0.5))
+    model = DRACO2(
+        policy, vec_env(2, history=history), variant=variant, **tiny_kwargs(policy, eta_schedule=0.5)
+    )
     model.learn(96)
     expected = {"policy", "policy.optimizer"}
     if variant != "sht":
@@ -102,7 +104,9 @@ def test_save_load_without_fsp_and_with_importance(tmp_path: pathlib.Path) -> No
     plain.save(tmp_path / "plain.zip")
     assert_same_state(plain, DRACO2.load(tmp_path / "plain.zip", device="cpu"))
 
-    weighted = DRACO2("MlpPolicy", vec_env(1), variant="sht", **tiny_kwargs("MlpPolicy", fsp_correction="importance"))
+    weighted = DRACO2(
+        "MlpPolicy", vec_env(1), variant="sht", **tiny_kwargs("MlpPolicy", fsp_correction="importance")
+    )
     weighted.learn(32)
     weighted.save(tmp_path / "weighted.zip")
     loaded = DRACO2.load(tmp_path / "weighted.zip", env=vec_env(1), device="cpu")

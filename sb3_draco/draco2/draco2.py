@@ -35,7 +35,7 @@ from sb3_draco.common.sequence_buffer import ActionEncoder
 from sb3_draco.draco2.buffers import DracoRolloutBuffer
 from sb3_draco.draco2.policies import DracoPolicy, MlpPolicy
 
-__all__ = ["DRACO2", "VARIANTS", "RunningScale", "credit_windows"]
+__all__ = ["DRACO2", "VARIANTS", "RunningScale", "credit_window_ends", "credit_windows"]
 
 SelfDRACO2 = TypeVar("SelfDRACO2", bound="DRACO2")
 
@@ -152,6 +152,31 @@ def credit_windows(
     newest = window[:, -1]
     mask = valid[:, window] & (episode[:, window] == episode[:, newest][:, :, None])
     return window, mask
+
+
+def credit_window_ends(episode_ends: np.ndarray, nu: int) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Where the credit-assignment windows of a rollout end, and which window gives credit to each step.
+
+    Windows end at every episode end, at the last step of the rollout and every ``nu`` steps before it. Each
+    step belongs to the first window that ends at or after it, which lies in the same episode and at most
+    ``nu - 1`` steps later.
+
+    :param episode_ends: ``(n_steps, n_envs)``, non-zero where the step ended an episode
+    :param nu: window length (>= 1)
+    :return: ``is_end`` ``(n_steps, n_envs)`` bool (a window ends at this step) and ``owner``
+        ``(n_steps, n_envs)`` int (the step at which the window containing this step ends)
+    """
+    ends = np.asarray(episode_ends).astype(bool)
+    n_steps, n_envs = ends.shape
+    regular = ((n_steps - 1 - np.arange(n_steps)) % nu == 0)[:, None]
+    is_end = ends | regular
+    owner = np.empty((n_steps, n_envs), dtype=np.int64)
+    following = np.full(n_envs, n_steps - 1, dtype=np.int64)
+    for t in range(n_steps - 1, -1, -1):
+        following = np.where(is_end[t], t, following)
+        owner[t] = following
+    return is_end, owner
 
 
 def _check_number(
@@ -280,7 +305,7 @@ class DRACO2(OnPolicyAlgorithm):
         curiosity_learning_rate: float = 1e-3,
         credit_learning_rate: float = 1e-3,
         nu: int = 16,
-        credit_n_updates: int = 4,
+        credit_n_updates: int = 2,
         credit_batch_size: int = 32,
         credit_buffer_size: int = 256,
         fsp: bool = True,
@@ -709,7 +734,10 @@ class DRACO2(OnPolicyAlgorithm):
         stats["intrinsic_reward"] = float(rewards.mean())
 
         baselines = self.avg_reward.update(rewards)
-        buffer.compute_differential_returns(self._next_values(buffer), baselines)
+        next_values = self._next_values(buffer)
+        check_finite(buffer.values, "critic values V(S_t) of the rollout (the value network diverged)")
+        check_finite(next_values, "critic values V(S_t+1) of the rollout (the value network diverged)")
+        buffer.compute_differential_returns(next_values, baselines)
         self._correct_advantages(buffer, stats)
         if self.fsp_mixer is not None:
             self.fsp_mixer.observe(
@@ -789,10 +817,13 @@ class DRACO2(OnPolicyAlgorithm):
         self, buffer: DracoRolloutBuffer, scaled: np.ndarray, stats: dict[str, float]
     ) -> np.ndarray:
         """
-        Per-step credit multiplier ``n_valid * epsilon_t`` of the window of the last ``nu`` decisions ending at
-        each step (the newest step's attention weight; 1 under uniform attention). Windows never cross an episode
-        boundary and reach back into the previous rollout. The assigner first trains on the windows that end
-        with an extrinsic signal (plus replayed ones).
+        Per-step credit multipliers ``n_valid * epsilon``. The rollout of each env is cut into windows of at most
+        ``nu`` decisions that end at every game end, at the end of the rollout and every ``nu`` steps before it
+        (:func:`credit_window_ends`). Each step gets the attention weight of its position in the window that
+        contains it, times the number of valid steps, so the multipliers of a window average 1 (1 everywhere
+        under uniform attention). A window also shows the assigner the earlier decisions of the same game (from
+        the previous rollout too), masked at game boundaries. First, the assigner trains on the windows that
+        end with an extrinsic signal (plus replayed ones).
 
         :return: ``(n_steps, n_envs)`` multipliers
         """
@@ -815,28 +846,26 @@ class DRACO2(OnPolicyAlgorithm):
         ends_line = np.concatenate([carry["ends"], buffer.episode_ends.T], axis=1)
         length = obs_line.shape[1]
         window, mask = credit_windows(valid_line, ends_line, n_steps, nu)
+        is_end, owner = credit_window_ends(buffer.episode_ends, nu)
+        end_t, end_e = np.nonzero(is_end)  # time-major order
+        # Timeline positions of each selected window: (R, nu), and its env.
+        positions = window[end_t]
         with th.no_grad():
             phi = self.phi(self._tensor(obs_line.reshape(n_envs * length, *obs_shape)))
         phi = phi.reshape(n_envs, length, -1)
-        window_t = th.as_tensor(window, device=self.device)
-        feats = phi[:, window_t].transpose(0, 1).reshape(n_steps * n_envs, nu, -1)  # time-major rows
-        acts = th.as_tensor(
-            act_line[:, window].swapaxes(0, 1).reshape(n_steps * n_envs, nu, -1), device=self.device
-        )
-        pays = th.as_tensor(
-            pay_line[:, window].swapaxes(0, 1).reshape(n_steps * n_envs, nu), device=self.device
-        )
-        masks = th.as_tensor(mask.swapaxes(0, 1).reshape(n_steps * n_envs, nu), device=self.device)
+        env_t = th.as_tensor(end_e, device=self.device)[:, None]
+        feats = phi[env_t, th.as_tensor(positions, device=self.device)]  # (R, nu, D)
+        acts = self._tensor(act_line[end_e[:, None], positions])
+        pays = self._tensor(pay_line[end_e[:, None], positions])
+        masks = th.as_tensor(mask[end_e, end_t], device=self.device)
 
-        signal_rows = np.flatnonzero(~np.isnan(buffer.extrinsic.reshape(-1)))
-        if signal_rows.size > 0:
-            rows_t = th.as_tensor(signal_rows, device=self.device)
-            ext = th.as_tensor(buffer.extrinsic.reshape(-1)[signal_rows], device=self.device)
-            obs_windows = (
-                obs_line[:, window].swapaxes(0, 1).reshape(n_steps * n_envs, nu, *obs_shape)[signal_rows]
-            )
+        extrinsic = buffer.extrinsic[end_t, end_e]
+        signal = ~np.isnan(extrinsic)
+        if signal.any():
+            rows = th.as_tensor(np.flatnonzero(signal), device=self.device)
+            obs_windows = th.as_tensor(obs_line[end_e[signal][:, None], positions[signal]])
             stats["credit_loss"] = self._last_credit_loss = self._train_credit(
-                feats[rows_t], pays[rows_t], acts[rows_t], masks[rows_t], ext, th.as_tensor(obs_windows)
+                feats[rows], pays[rows], acts[rows], masks[rows], self._tensor(extrinsic[signal]), obs_windows
             )
         self.credit_assigner.eval()
         with th.no_grad():
@@ -851,9 +880,13 @@ class DRACO2(OnPolicyAlgorithm):
             "valid": valid_line[:, length - keep :].copy(),
             "ends": ends_line[:, length - keep :].copy(),
         }
-        if keep == 0:
-            self._credit_carry = self._empty_carry(n_envs, obs_shape, action_dim)
-        return multipliers[:, -1].cpu().numpy().reshape(n_steps, n_envs)
+        # Map every step to (its window's row, its position in that window).
+        row_of = np.full((n_steps, n_envs), -1, dtype=np.int64)
+        row_of[end_t, end_e] = np.arange(end_t.size)
+        steps = np.arange(n_steps)[:, None]
+        rows_np = row_of[owner, np.arange(n_envs)[None, :]]
+        pos = nu - 1 - (owner - steps)
+        return multipliers.cpu().numpy()[rows_np, pos]
 
     def _train_credit(
         self,
