@@ -34,6 +34,20 @@ def make_env(n_envs: int, seed: int) -> VecEnv:
     return VecMonitor(AuctionVecEnv(AuctionConfig(), n_games=n_envs, history=HISTORY, seed=seed))
 
 
+def _draco2(policy: str, variant: str) -> Callable[[VecEnv], BaseAlgorithm]:
+    def build(env: VecEnv) -> BaseAlgorithm:
+        return DRACO2(policy, env, variant=variant, seed=0, device="cpu")
+
+    return build
+
+
+def _a2c_cnn(env: VecEnv) -> BaseAlgorithm:
+    # Stock A2C on the same CNN-highway extractor as DracoPolicy, for a like-for-like ratio.
+    return A2C(
+        "MlpPolicy", env, policy_kwargs={"features_extractor_class": HistoryCNNHighway}, seed=0, device="cpu"
+    )
+
+
 def learners(draco_policy: bool) -> dict[str, Callable[[VecEnv], BaseAlgorithm]]:
     """Constructors of the compared learners (name -> env -> model)."""
     table: dict[str, Callable[[VecEnv], BaseAlgorithm]] = {
@@ -41,21 +55,11 @@ def learners(draco_policy: bool) -> dict[str, Callable[[VecEnv], BaseAlgorithm]]
         "PPO (MlpPolicy)": lambda env: PPO("MlpPolicy", env, seed=0, device="cpu"),
     }
     for variant in ("sht", "cur", "dra"):
-        table[f"DRACO2-{variant} (MlpPolicy)"] = lambda env, v=variant: DRACO2(
-            "MlpPolicy", env, variant=v, seed=0, device="cpu"
-        )
+        table[f"DRACO2-{variant} (MlpPolicy)"] = _draco2("MlpPolicy", variant)
     if draco_policy:
-        table["A2C (HistoryCNNHighway)"] = lambda env: A2C(
-            "MlpPolicy",
-            env,
-            policy_kwargs={"features_extractor_class": HistoryCNNHighway},
-            seed=0,
-            device="cpu",
-        )
+        table["A2C (HistoryCNNHighway)"] = _a2c_cnn
         for variant in ("sht", "dra"):
-            table[f"DRACO2-{variant} (DracoPolicy)"] = lambda env, v=variant: DRACO2(
-                "DracoPolicy", env, variant=v, seed=0, device="cpu"
-            )
+            table[f"DRACO2-{variant} (DracoPolicy)"] = _draco2("DracoPolicy", variant)
     return table
 
 

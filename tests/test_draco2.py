@@ -12,6 +12,7 @@ from gymnasium import spaces
 from gymnasium.wrappers import FrameStackObservation
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.logger import configure
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
@@ -153,7 +154,7 @@ class Capture(BaseCallback):
             "episode_ends",
             "br_mask",
         )
-        data = {name: np.array(getattr(buf, name), copy=True) for name in names}
+        data: dict[str, Any] = {name: np.array(getattr(buf, name), copy=True) for name in names}
         data["next_observations"] = buf.next_observations.copy()
         data["observations"] = buf.observations.copy()
         data["avg_reward_start"] = dict(self._start)
@@ -200,9 +201,35 @@ def test_run(variant: str, policy: str, n_envs: int) -> None:
         assert np.isfinite(values["train/credit_loss"]) and np.isfinite(values["train/attention_entropy"])
         assert int(model.credit_replay.size) > 0  # type: ignore[union-attr]
     obs = env.reset()
+    assert isinstance(obs, np.ndarray)
     action, state = model.predict(obs, deterministic=True)
     assert action.shape == (n_envs, 2) and state is None
     assert np.all((action >= 0.0) & (action <= 1.0))
+
+
+def test_logged_keys(tmp_path: Any) -> None:
+    """The train/ keys reach the logger outputs (CSV here; TensorBoard uses the same records)."""
+    model = DRACO2("MlpPolicy", vec_env(1), variant="dra", **tiny_kwargs("MlpPolicy"))
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(4 * 16)
+    with open(tmp_path / "progress.csv") as handle:
+        header = set(handle.readline().strip().split(","))
+    for key in (
+        "forward_loss",
+        "inverse_loss",
+        "intrinsic_reward",
+        "credit_loss",
+        "attention_entropy",
+        "eta",
+        "avg_reward",
+        "policy_loss",
+        "value_loss",
+        "entropy",
+        "l_diag_0",
+        "l_diag_1",
+        "correlation",
+    ):
+        assert f"train/{key}" in header, key
 
 
 @pytest.mark.filterwarnings("ignore:rich is experimental")
@@ -222,7 +249,9 @@ def test_predict_deterministic_is_best_response_mean() -> None:
     np.testing.assert_allclose(action, np.clip(mean, 0.0, 1.0), rtol=1e-6, atol=1e-6)
     # The initial mean starts at the centre of the Box, not at its lower edge.
     fresh = DRACO2("MlpPolicy", vec_env(1), variant="sht", **tiny_kwargs("MlpPolicy"))
-    np.testing.assert_allclose(fresh.policy.action_net.bias.detach().numpy(), [0.5, 0.5])  # type: ignore[union-attr]
+    action_net = fresh.policy.action_net
+    assert isinstance(action_net, th.nn.Linear)
+    np.testing.assert_allclose(action_net.bias.detach().numpy(), [0.5, 0.5])
 
 
 def test_evaluate_policy_and_eval_callback() -> None:
@@ -240,7 +269,7 @@ def test_vec_normalize() -> None:
     model = DRACO2("MlpPolicy", env, variant="dra", **tiny_kwargs("MlpPolicy", gae_lambda=0.95))
     model.learn(64)
     assert model.get_vec_normalize_env() is env
-    assert env.obs_rms.count > 1
+    assert not isinstance(env.obs_rms, dict) and env.obs_rms.count > 1
     # Normalising payoffs twice is allowed but flagged.
     both = DRACO2("MlpPolicy", VecNormalize(vec_env(1)), variant="sht", **tiny_kwargs("MlpPolicy"))
     with pytest.warns(UserWarning, match="normalised twice"):
@@ -417,11 +446,15 @@ class CreditProbe(BaseCallback):
 def test_credit_multipliers_are_one_under_uniform_attention() -> None:
     probe = CreditProbe()
     # With a zero learning rate the assigner stays at its exactly uniform initial attention.
-    frozen = DRACO2("MlpPolicy", vec_env(2), variant="dra", **tiny_kwargs("MlpPolicy", credit_learning_rate=0.0))
+    frozen = DRACO2(
+        "MlpPolicy", vec_env(2), variant="dra", **tiny_kwargs("MlpPolicy", credit_learning_rate=0.0)
+    )
     frozen.learn(64, callback=probe)
     np.testing.assert_allclose(np.concatenate(probe.multipliers), 1.0, rtol=1e-5)
     probe = CreditProbe()
-    trained = DRACO2("MlpPolicy", vec_env(2), variant="dra", **tiny_kwargs("MlpPolicy", credit_learning_rate=0.05))
+    trained = DRACO2(
+        "MlpPolicy", vec_env(2), variant="dra", **tiny_kwargs("MlpPolicy", credit_learning_rate=0.05)
+    )
     trained.learn(160, callback=probe)
     last = probe.multipliers[-1]
     assert np.all(np.isfinite(last)) and np.all(last >= 0.0) and not np.allclose(last, 1.0)

@@ -8,9 +8,9 @@ from typing import Any
 import numpy as np
 import pytest
 import torch as th
+from test_draco2 import make_env, tiny_kwargs, vec_env
 
 from sb3_draco import DRACO2
-from tests.test_draco2 import make_env, tiny_kwargs, vec_env
 
 CASES = [
     ("sht", "MlpPolicy"),
@@ -123,4 +123,4 @@ def test_set_parameters_rejects_missing_modules(tmp_path: pathlib.Path) -> None:
     params = model.get_parameters()
     del params["credit_assigner"]
     with pytest.raises(ValueError, match="credit_assigner"):
-        model.set_parameters(params, exact_match=True)
+        model.set_parameters(params, exact_match=True)  # type: ignore[arg-type]

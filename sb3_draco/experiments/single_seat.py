@@ -37,20 +37,24 @@ ALGORITHMS: dict[str, AlgoFactory] = {
     "draco2-sht": _draco2("sht"),
     "draco2-cur": _draco2("cur"),
     "draco2-dra": _draco2("dra"),
-    "ppo": lambda env, seed: PPO("MlpPolicy", env, seed=seed, device="cpu"),
+    # Short rollouts so that every learner updates about as often within the small default budget.
+    "ppo": lambda env, seed: PPO("MlpPolicy", env, n_steps=256, batch_size=256, seed=seed, device="cpu"),
     "a2c": lambda env, seed: A2C("MlpPolicy", env, seed=seed, device="cpu"),
 }
 
 
 class _ProgressCallback(BaseCallback):
-    def __init__(self, bar: tqdm) -> None:
+    def __init__(self, bar: tqdm, steps: int) -> None:
         super().__init__()
         self.bar = bar
+        self.steps = steps
         self._last = 0
 
     def _on_step(self) -> bool:
-        self.bar.update(self.num_timesteps - self._last)
-        self._last = self.num_timesteps
+        # SB3 finishes its last rollout past total_timesteps; the bar counts the budget only.
+        done = min(self.num_timesteps, self.steps)
+        self.bar.update(done - self._last)
+        self._last = done
         return True
 
 
@@ -71,7 +75,7 @@ class SingleSeatExperiment:
     config: AuctionConfig = field(default_factory=AuctionConfig.paper_fp)
     algos: Sequence[str] = ("draco2-dra", "draco2-sht", "ppo", "a2c")
     seeds: Sequence[int] = (0, 1)
-    steps: int = 20_000
+    steps: int = 8_000
     n_envs: int = 4
     history: int = 16
     seat: int = 0
@@ -115,7 +119,7 @@ class SingleSeatExperiment:
         total = self.steps * len(self.algos) * len(self.seeds)
         rows: list[dict[str, Any]] = []
         runs: list[dict[str, Any]] = []
-        with tqdm(total=total, desc="training", unit="step", disable=not progress) as bar:
+        with tqdm(total=total, desc="training", unit="step", mininterval=1.0, disable=not progress) as bar:
             for algo in self.algos:
                 for seed in self.seeds:
                     bar.set_postfix_str(f"{algo} seed {seed}")
@@ -123,7 +127,9 @@ class SingleSeatExperiment:
                     model = ALGORITHMS[algo](env, seed)
                     recorder = GameRecorder(algo, seed)
                     start = time.perf_counter()
-                    model.learn(self.steps, callback=CallbackList([recorder, _ProgressCallback(bar)]))
+                    model.learn(
+                        self.steps, callback=CallbackList([recorder, _ProgressCallback(bar, self.steps)])
+                    )
                     seconds = time.perf_counter() - start
                     rows.extend(recorder.rows)
                     runs.append(
