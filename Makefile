@@ -39,6 +39,7 @@ format: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/env_step.py
+	$(BIN)/python benchmarks/view_step.py
 	$(BIN)/python benchmarks/train_fps.py
 
 clean:

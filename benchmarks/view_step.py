@@ -11,8 +11,9 @@ Prints, in one run, as Markdown tables for ``docs/benchmarks.md`` (section "View
   ``ratio`` = figure / (engine steps per decision x (engine step + opponent act), measured alone) and
   ``view/inner`` = figure / (time spent inside the engine and the opponents' ``act`` during the same run);
 * ``AuctionVecEnv.step`` (paper FP, ``sync="decision"`` and ``sync="step"``) at ``n_games`` = 1, 64, 1024:
-  us per game-decision, engine steps per ``VecEnv`` step, the ratio to the engine's own ns per game-step at the
-  same ``n_games``, and ``view/inner``.
+  us per game-decision, engine steps per ``VecEnv`` step (and the games they actually advanced, per game: the
+  engine work a masked step would cost if it scaled with the active games), the ratio to the engine's own ns
+  per game-step at the same ``n_games``, and ``view/inner``.
 
 Method: actions are precomputed outside the timed loop, one warm-up pass, ``time.perf_counter``, median of the
 repeats (the fastest repeat is shown too). The time inside the engine and the opponents is measured by wrapping
@@ -49,24 +50,28 @@ def timed(run: Callable[[], None], repeats: int) -> tuple[float, float]:
 
 
 class Meter:
-    """Wraps a callable and accumulates the seconds spent inside it."""
+    """Wraps a callable and accumulates the seconds spent inside it (and, for ``game.step``, the games stepped)."""
 
-    def __init__(self, fn: Callable[..., Any]) -> None:
+    def __init__(self, fn: Callable[..., Any], n_games: int = 1) -> None:
         self.fn = fn
+        self.n_games = n_games
         self.seconds = 0.0
         self.calls = 0
+        self.game_steps = 0.0  # games advanced, in units of n_games
 
     def __call__(self, *args: Any, **kwargs: Any) -> Any:
         start = time.perf_counter()
         out = self.fn(*args, **kwargs)
         self.seconds += time.perf_counter() - start
         self.calls += 1
+        active = kwargs.get("active")
+        self.game_steps += 1.0 if active is None else np.count_nonzero(active) / self.n_games
         return out
 
 
 def instrument(runner: SeatRunner) -> list[Meter]:
     """Meters on the runner's engine step and on every opponent object's ``act`` (instance attributes)."""
-    meters = [Meter(runner.game.step)]
+    meters = [Meter(runner.game.step, runner.n_games)]
     runner.game.step = meters[0]  # type: ignore[method-assign]
     for opp, _ in runner.opponents.groups:
         meter = Meter(opp.act)
@@ -156,8 +161,11 @@ def bidder_env_time(
 
 def vec_env_time(
     cfg: AuctionConfig, n_games: int, steps: int, repeats: int, sync: str
-) -> tuple[float, float, float, float]:
-    """(median s, fastest s, engine steps, inner s) per ``AuctionVecEnv`` step with random actions."""
+) -> tuple[float, float, float, float, float]:
+    """
+    Per ``AuctionVecEnv`` step with random actions: (median s, fastest s, engine steps, active game-steps per
+    game, inner s).
+    """
     from sb3_draco.envs import AuctionVecEnv
 
     venv = AuctionVecEnv(cfg, n_games=n_games, seed=0, sync=sync)
@@ -172,7 +180,8 @@ def vec_env_time(
 
     med, best = timed(run, repeats)
     n = steps * (repeats + 1)
-    return med / steps, best / steps, meters[0].calls / n, sum(m.seconds for m in meters) / n
+    inner = sum(m.seconds for m in meters) / n
+    return med / steps, best / steps, meters[0].calls / n, meters[0].game_steps / n, inner
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -231,15 +240,17 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(
         "| AuctionVecEnv, paper FP | n_games | us / game-decision (median) | fastest | engine steps / VecEnv step "
-        "| engine ns / game-step | ratio to engine | view/inner |"
+        "| of which active (game-steps / game) | engine ns / game-step | ratio to engine | view/inner |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for sync in ("decision", "step"):
         for n in (1, 64, 1024):
-            med, best, per, inner = vec_env_time(fp, n, steps(max(10, 2000 // max(1, n // 8))), reps, sync)
+            med, best, per, active, inner = vec_env_time(
+                fp, n, steps(max(10, 2000 // max(1, n // 8))), reps, sync
+            )
             engine_ns = eng[n] / n * 1e9
             print(
-                f"| sync={sync!r} | {n} | {med / n * 1e6:.2f} | {best / n * 1e6:.2f} | {per:.2f} | "
+                f"| sync={sync!r} | {n} | {med / n * 1e6:.2f} | {best / n * 1e6:.2f} | {per:.2f} | {active:.2f} | "
                 f"{engine_ns:.0f} | {med / n * 1e9 / engine_ns:.2f} | {med / max(inner, 1e-12):.2f} |"
             )
     return 0

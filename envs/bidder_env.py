@@ -36,6 +36,10 @@ REWARD_MODES: tuple[str, ...] = ("payoff", "payoff+extrinsic", "extrinsic")
 ACTION_MODES: tuple[str, ...] = ("absolute", "shading")
 SYNC_MODES: tuple[str, ...] = ("decision", "step")
 
+# The hot paths test masks with count_nonzero: with axis=None it is a direct C call, several times cheaper than
+# ndarray.any()/all() on the small arrays of a few games.
+_count = np.count_nonzero
+
 
 def resolve_config(config: AuctionConfig | None, overrides: dict[str, Any], owner: str) -> AuctionConfig:
     """
@@ -87,9 +91,9 @@ class _EngineActionWriter:
     :meth:`ActionMap.to_engine <sb3_draco.envs.actions.ActionMap.to_engine>` for actions the view has already
     validated and clipped, written in place into the seat's rows of the engine action buffer.
 
-    ``to_engine`` re-validates its input on every call (a third of a view step's own cost for one game); the
-    view checks once per step, so it maps with the coefficients computed here from the same ``ActionMap``
-    (equality with ``to_engine`` is tested for every preset and action mode). Components that are not part of
+    ``to_engine`` converts and re-validates its input on every call (about as costly as the mapping itself);
+    the view has checked its actions once already, so it maps with the coefficients computed here from the same
+    ``ActionMap`` (bit-for-bit equality with ``to_engine`` is tested for every preset and action mode). Components that are not part of
     the action (alpha without backoff, a fixed duration) are constant and written once by :meth:`init_rows`.
 
     :param action_map: the view's action map
@@ -162,6 +166,12 @@ class SeatRunner:
     * ``"step"``: exactly one engine step of every game. Games where the seat is occupied report a transition
       in which the action had no effect (``info["acted"] = False``): exact dynamics, but the learner sees no-op
       steps (what a lock-step multi-learner runner needs).
+
+    A game over of the seat ends its episode at that engine step. Under ``rules="paper"`` the seat is then
+    free. Under ``rules="original"`` its service or pending bid survives the game over: ``"decision"`` runs
+    that game on until the seat decides again, carrying those payoffs into the next episode's first reward; a
+    game over in that stretch (an episode without a decision of the seat) is reported in
+    ``info["hidden_game_overs"]`` / ``info["hidden_game_payoffs"]`` and its signal is dropped.
 
     :param config: the game configuration
     :param n_games: number of parallel games
@@ -345,6 +355,7 @@ class SeatRunner:
         self._values = np.array(self.game.state.values, dtype=np.float64)
         B = self.n_games
         self._carry = np.zeros(B)  # payoffs booked after an episode's end, before the seat's next decision
+        self._carrying = False
         self._pushed = np.zeros(B, dtype=bool)
         self._over_windows: np.ndarray | None = None
         self._actions = np.zeros((B, self.n_bidders, 3))
@@ -358,7 +369,8 @@ class SeatRunner:
 
     # ------------------------------------------------------------------ engine stepping
     def _windows(self) -> np.ndarray | None:
-        if self._hist is None:
+        """The decision windows of every row, ``(B, n, nu, F)``, when some opponent reads them."""
+        if self._hist is None or self.opponents.max_history is None:  # a few groups: cheap
             return None
         return self._hist.windows.reshape(self.n_games, self.n_bidders, self._hist.nu, N_FEATURES)
 
@@ -370,21 +382,24 @@ class SeatRunner:
         deciding = self._free & self._opp_mask
         if active is not None:
             deciding &= active[:, None]
-        self.opponents.fill_actions(self._actions, self._obs, self._values, deciding, self._windows())
-        res = self.game.step(self._actions) if active is None else self.game.step(self._actions, active=active)
+        values = self._values if self._textbook else None  # paper mode: no private values (NaN)
+        self.opponents.fill_actions(self._actions, self._obs, values, deciding, self._windows())
+        res = (
+            self.game.step(self._actions) if active is None else self.game.step(self._actions, active=active)
+        )
         self._obs = res.obs
         self._free = res.free
         if self._textbook:  # paper mode has no private values (NaN); game.state is not free to build
             self._values = self.game.state.values
-        if active is None:
-            self._pushed[:] = False
-        else:
-            self._pushed &= ~active
         hist = self._hist
         if hist is not None:
+            if active is None:
+                self._pushed[:] = False
+            else:
+                self._pushed &= ~active
             over = res.game_over
-            if over.any():
-                if over[:, self.seat].any():
+            if _count(over):
+                if _count(over[:, self.seat]):
                     # The seat's window at its last decision: the terminal observation is built from it.
                     self._over_windows = hist.get(self._seat_rows)
                 hist.reset(over.reshape(-1))
@@ -404,13 +419,13 @@ class SeatRunner:
         rows = self._seat_rows
         free = self._free[:, self.seat]
         new = free & ~self._pushed
-        if new.any():
+        if _count(new):
             mask = np.zeros(self.n_games * self.n_bidders, dtype=bool)
             mask[rows[new]] = True
             self._hist.push(self._obs.reshape(-1, N_FEATURES), mask)
             self._pushed |= new
         win = self._hist.get(rows)[:, -self.history :]
-        if not free.all():
+        if _count(free) < self.n_games:
             # An occupied seat sees its last nu-1 decisions and its current (occupied) features.
             busy = ~free
             win[busy] = np.concatenate([win[busy, 1:], feats[busy, None, :]], axis=1)
@@ -482,49 +497,58 @@ class SeatRunner:
             raise RuntimeError(f"{self.owner}: call reset() before step()")
         B, seat = self.n_games, self.seat
         clipped = np.minimum(np.maximum(actions, 0.0), 1.0)
-        n_clipped = np.count_nonzero(clipped != actions, axis=1)
-        acted = self._free[:, seat].copy()
+        out_of_box = clipped != actions
+        n_clipped = np.count_nonzero(out_of_box, axis=1).tolist() if _count(out_of_box) else [0] * B
+        acted = self._free[:, seat].tolist()
         # Rows of games where the seat is occupied (sync="step") are ignored by the engine.
         self._writer.write(self._actions[:, seat], clipped, self._values[:, seat])
-        decision_values = self._values[:, seat].copy() if self._textbook else None
+        decision_values = self._values[:, seat].tolist() if self._textbook else None
 
-        # First engine step: every game, with the seat's actions.
+        # First engine step: every game, with the seat's actions. The per-seat columns of the result are
+        # read-only views (results may share constant arrays): they are combined into new arrays, never
+        # updated in place.
         res = self._engine_step(None)
-        payoff = self._carry + res.payoff[:, seat]
-        self._carry[:] = 0.0
+        if self._carrying:
+            payoff = res.payoff[:, seat] + self._carry
+            self._carry = np.zeros(B)
+            self._carrying = False
+        else:
+            payoff = res.payoff[:, seat].copy()
         n_steps = np.ones(B, dtype=np.int64)
-        won = res.won[:, seat].copy()
-        payment = res.payment[:, seat].copy()
-        bankrupt = res.bankrupt[:, seat].copy()
+        won = res.won[:, seat]
+        payment = res.payment[:, seat]
+        bankrupt = res.bankrupt[:, seat]
         price = res.price[:, seat].tolist()
         backed_off = res.backed_off[:, seat].tolist()
-        clearing = np.where(won, res.clearing_price, np.nan) if won.any() else None
-        ended = res.game_over[:, seat].copy()
-        any_ended = bool(ended.any())
-        end = _EpisodeEnds(self) if any_ended else None
-        if end is not None:
-            end.record(res, ended)
+        clearing = res.clearing_price if _count(won) else None
+        ended: np.ndarray | None = None
+        end: _EpisodeEnds | None = None
+        over = res.game_over[:, seat]
+        if _count(over):
+            ended = over.copy()
+            end = _EpisodeEnds(self)
+            end.record(res, over)
 
         # sync="decision": advance only the games where the seat is occupied, until it is free in all of them.
+        # Seats waiting in service or backoff neither win nor pay, and a bankruptcy is a game over: only the
+        # payoff is accumulated on every engine step, the rest on the (rare) steps where something happens.
         guard = 0
         while self._decision:
-            wait = ~self._free[:, seat]
-            if not wait.any():
+            seat_free = self._free[:, seat]
+            n_free = _count(seat_free)
+            if n_free == B:
                 break
             guard += 1
             if guard > self._max_wait:
                 raise RuntimeError(f"{self.owner}: seat {seat} was not free after {guard} engine steps")
+            wait = ~seat_free
             # The other games do not advance (their rows of the result are neutral); stepping every game
             # when all of them wait (always with one game) spares the engine the mask.
-            res = self._engine_step(None if wait.all() else wait)
+            res = self._engine_step(None if n_free == 0 else wait)
             p = res.payoff[:, seat]
-            over = res.game_over[:, seat]
-            w = res.won[:, seat]
-            if not any_ended:  # common case, no masks needed
+            live = wait
+            if ended is None:  # common case, no masks needed
                 payoff += p
-                n_steps += wait
-                payment += res.payment[:, seat]
-                bankrupt |= res.bankrupt[:, seat]
             else:
                 # rules="original" only: a seat still occupied after its game over (service and pending bids
                 # survive a game end or a bankruptcy). The game runs on until the seat decides again; those
@@ -532,23 +556,26 @@ class SeatRunner:
                 live = wait & ~ended
                 payoff += np.where(live, p, 0.0)
                 self._carry += np.where(ended, p, 0.0)
-                n_steps += live
+                self._carrying = True
+            n_steps += live
+            w = res.won[:, seat]
+            if _count(w):  # rules="original": a carried-over bid of the seat is activated later
                 w = w & live
-                payment += np.where(live, res.payment[:, seat], 0.0)
-                bankrupt |= res.bankrupt[:, seat] & live
-            if over.any():
+                won = won | w
+                payment = payment + np.where(w, res.payment[:, seat], 0.0)
+                clearing = np.where(w, res.clearing_price, np.nan if clearing is None else clearing)
+            over = res.game_over[:, seat]
+            if _count(over):
+                new_end = over if ended is None else over & ~ended
+                bankrupt = bankrupt | (res.bankrupt[:, seat] & new_end)
                 if end is None:
                     end = _EpisodeEnds(self)
-                new_end = over & ~ended
                 end.record(res, new_end)
-                end.hide(res, over & ended)
-                ended |= new_end
-                any_ended = True
-            if w.any():  # rules="original": a carried-over bid of the seat is activated later
-                won |= w
-                if clearing is None:
-                    clearing = np.full(B, np.nan)
-                np.copyto(clearing, res.clearing_price, where=w)
+                if ended is None:
+                    ended = new_end.copy()
+                else:
+                    end.hide(res, over & ended)
+                    ended |= new_end
 
         return self._finish(
             payoff,
@@ -562,16 +589,16 @@ class SeatRunner:
             price,
             backed_off,
             clearing,
-            ended if any_ended else None,
+            ended,
             end,
         )
 
     def _finish(
         self,
         payoff: np.ndarray,
-        n_clipped: np.ndarray,
-        acted: np.ndarray,
-        decision_values: np.ndarray | None,
+        n_clipped: list[int],
+        acted: list[bool],
+        decision_values: list[float] | None,
         n_steps: np.ndarray,
         won: np.ndarray,
         payment: np.ndarray,
@@ -590,7 +617,7 @@ class SeatRunner:
             cut = self._episode_steps >= self.max_episode_steps
             if ended is not None:
                 cut &= ~ended
-            if cut.any():
+            if _count(cut):
                 if end is None:
                     end = _EpisodeEnds(self)
                 end.feats[cut] = self._obs[cut, seat]
@@ -607,10 +634,12 @@ class SeatRunner:
         if done is None:
             done = np.zeros(B, dtype=bool)
             closing = _NO_ROWS
-        elif done.any():
+        elif _count(done):
             assert end is not None
             idx = np.flatnonzero(done)
-            closing = self._closing_observation(None if end.windows is None else end.windows[idx], end.feats[idx])
+            closing = self._closing_observation(
+                None if end.windows is None else end.windows[idx], end.feats[idx]
+            )
             self._episode_steps[idx] = 0
         else:
             closing = _NO_ROWS
@@ -656,13 +685,13 @@ class SeatRunner:
                 backed_off,
                 bankrupt.tolist(),
                 payoff.tolist(),
-                n_clipped.tolist(),
+                n_clipped,
                 n_steps.tolist(),
-                acted.tolist(),
+                acted,
             )
         ]
         if decision_values is not None:
-            for info, v in zip(infos, decision_values.tolist()):
+            for info, v in zip(infos, decision_values):
                 info["value"] = v
         if clearing is not None:
             for g in np.flatnonzero(won).tolist():
@@ -699,7 +728,7 @@ class _EpisodeEnds:
 
     def record(self, res: StepResult, rows: np.ndarray) -> None:
         """The episodes of ``rows`` end at this engine step (the seat's game over)."""
-        if not rows.any():
+        if not _count(rows):
             return
         seat = self.seat
         ext = res.extrinsic[:, seat]
@@ -722,7 +751,7 @@ class _EpisodeEnds:
         """
         for g in np.flatnonzero(rows).tolist():
             self.hidden.setdefault(g, []).append(float(res.game_payoff[g, self.seat]))
-            self.runner._carry[g] = 0.0
+            self.runner._carry[g] = 0.0  # _carrying stays set: adding zeros is harmless
 
     def write(self, infos: list[dict[str, Any]], ended: np.ndarray | None) -> None:
         """Add the episode-end keys to the infos of the games whose episode ended (not the cut ones)."""

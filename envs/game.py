@@ -18,14 +18,7 @@ from typing import Any
 import numpy as np
 
 from sb3_draco.envs.config import AuctionConfig
-from sb3_draco.envs.mechanisms import (
-    critical_payment,
-    paper_win_payoff,
-    resolve_scoring,
-    runner_up_score,
-    select_winner,
-    textbook_win_payoff,
-)
+from sb3_draco.envs.mechanisms import critical_payment, resolve_scoring, score_into, select_winner
 from sb3_draco.envs.observation import N_FEATURES, feature_scale
 
 __all__ = ["ACTION_COLUMNS", "AuctionGame", "GameState", "StepResult"]
@@ -36,6 +29,11 @@ ACTION_COLUMNS: tuple[str, ...] = ("alpha", "price", "duration")
 _F_RESERVE, _F_VALUE, _F_COST, _F_SEATS = 0, 1, 2, 3
 _F_GAME = slice(4, 8)  # active_bids, occupied_bidders, last_price, last_duration
 _F_LAST_PAYOFF, _F_OCCUPIED, _F_TIME = 8, 9, 10
+
+# Score of the sentinel seat (row 0 of the engine's seat arrays): below every real score but -inf.
+_SENTINEL = -float(np.finfo(np.float64).max)
+# Below this many games the winner gather uses a batched matmul, from it on einsum and branch-free masking.
+_SMALL_BATCH = 32
 
 
 @dataclass(frozen=True)
@@ -104,8 +102,10 @@ class GameState:
     :param occupied_left: steps of service left (the seat misses that many decisions)
     :param backoff_left: steps of backoff left
     :param pending: rules="original": the seat's bid is pending (carried over); all False otherwise
-    :param pending_created: global step at which the pending bid was created (-1 if none)
-    :param global_step: steps since the last ``reset``
+    :param pending_created: the game's ``clock`` when the pending bid was created (-1 if none)
+    :param global_step: calls of ``step`` since the last ``reset``
+    :param clock: ``(B,)`` steps each game advanced since the last ``reset`` (its steps as an active game; equal
+        to ``global_step`` for every game as long as every step advanced every game)
     """
 
     reserve: np.ndarray
@@ -117,6 +117,7 @@ class GameState:
     pending: np.ndarray
     pending_created: np.ndarray
     global_step: int
+    clock: np.ndarray
 
 
 def _readonly(x: np.ndarray) -> np.ndarray:
@@ -167,7 +168,7 @@ class AuctionGame:
 
     Internally every per-seat array is seat-major, ``(n_bidders, n_games)``, so that per-game reductions over
     the seats are fast; results are returned as ``(n_games, n_bidders)`` transposed views (not necessarily
-    C-contiguous).
+    C-contiguous). Each game has its own clock (:meth:`step` may advance a subset of the games).
 
     :param config: the game configuration (default: the paper's FP game)
     :param n_games: number of parallel games B (>= 1)
@@ -224,37 +225,40 @@ class AuctionGame:
 
     @property
     def state(self) -> GameState:
-        """Read-only ``(n_games, n_bidders)`` views of the engine state (built once per step, then cached)."""
+        """Read-only ``(n_games, n_bidders)`` views of the engine state (built once per step, then cached; the
+        views are only valid until the next step)."""
         cached = self._state_cache
         if cached is None:
             cached = self._state_cache = self._build_state()
         return cached
 
     def _build_state(self) -> GameState:
+        clock, t = self._clock_arrays()
         if self._original is not None:
             occ, bo = self._counters[0], np.zeros(self._shape)
             pending, created = self._original.pending_views()
-            step_in_game = np.full(self._n_games, self._original.counter, dtype=np.int64)
+            step_in_game = self._original.counter.copy()
         else:
-            occ = np.maximum(self._release[0] - self._global_step, 0.0)
-            bo = np.maximum(self._release[1] - self._global_step, 0.0)
+            occ = np.maximum(self._release[0, 1:] - clock, 0.0)
+            bo = np.maximum(self._release[1, 1:] - clock, 0.0)
             pending = np.zeros(occ.shape, dtype=bool)
             created = np.full(occ.shape, -1, dtype=np.int64)
-            step_in_game = np.full(self._n_games, self._t, dtype=np.int64)
+            step_in_game = t.copy()
         return GameState(
-            reserve=_readonly(self._reserve.T),
-            free=_readonly(self._free.T),
+            reserve=_readonly(self._acc[self._cur, 0].T),
+            free=_readonly(self._free[1:].T),
             values=_readonly(self._values.T),
             step_in_game=_readonly(step_in_game),
             occupied_left=_readonly(occ.astype(np.int64).T),
             backoff_left=_readonly(bo.astype(np.int64).T),
             pending=_readonly(pending.T),
             pending_created=_readonly(created.T),
-            global_step=self._global_step,
+            global_step=self._n_steps,
+            clock=_readonly(clock.astype(np.int64)),
         )
 
     def reset(self, seed: int | None = None) -> np.ndarray:
-        """Restart every game (reserves refilled, nothing occupied, step counters 0).
+        """Restart every game (reserves refilled, nothing occupied, step counters and clocks 0).
 
         :param seed: if given, reseed the engine's generator first
         :return: observations ``(n_games, n_bidders, N_FEATURES)`` float32
@@ -270,18 +274,91 @@ class AuctionGame:
         transposed view of a feature-major buffer)."""
         return self._obs.copy().transpose(2, 1, 0)
 
-    def step(self, actions: np.ndarray) -> StepResult:
-        """Advance every game by one step.
+    def step(self, actions: np.ndarray, active: np.ndarray | None = None) -> StepResult:
+        """Advance the games by one step (every game, or the games selected by ``active``).
 
         :param actions: ``(n_games, n_bidders, 3)`` engine actions (alpha, price, duration); rows of seats that
-            are not free are ignored (they may hold anything, even NaN)
+            are not free, and of inactive games, are ignored (they may hold anything, even NaN)
+        :param active: ``(n_games,)`` bool mask of the games to advance (``None``: all). An inactive game does
+            not advance at all (state, clock, observation unchanged) and its result rows say that nothing
+            happened. Random draws are made for every game and discarded for inactive ones (see
+            ``docs/architecture.md``, "Subset stepping")
         :return: the :class:`StepResult`
         """
-        act = self._load_actions(actions)
+        if type(actions) is np.ndarray and actions.dtype == np.float64:
+            a = actions
+        else:
+            a = self._as_float_actions(actions)
+        if a.shape != self._action_shape:
+            raise ValueError(
+                f"AuctionGame.step: actions.shape={a.shape} is invalid: expected (n_games, n_bidders, 3) = "
+                f"{self._action_shape}"
+            )
+        mask = None if active is None else self._load_active(active)
         self._state_cache = None
+        # Copy the read columns, seat-major and clipped, into the action buffer. A dot product with tiny weights
+        # is finite iff every entry is (it cannot overflow): one cheap test, the slow path finds the entry.
+        view = self._act_read
+        if not math.isfinite(np.dot(a.reshape(-1), self._finite_weights)):
+            self._load_nonfinite(a, mask)
+            np.minimum(view, self._hi, out=view)
+        elif self._small:  # two ufunc calls are cheaper than np.clip's Python layer on small arrays
+            np.maximum(a.transpose(2, 1, 0)[: self._n_read], self._lo, out=view)
+            np.minimum(view, self._hi, out=view)
+        else:  # one pass over the strided (transposing) read
+            np.clip(a.transpose(2, 1, 0)[: self._n_read], self._lo, self._hi, out=view)
         if self._original is not None:
-            return self._original.step(act)
-        return self._step_paper(act)
+            return self._original.step(self._act, mask)
+        return self._step_paper(mask)
+
+    # ------------------------------------------------------------------ validation
+    def _as_float_actions(self, actions: Any) -> np.ndarray:
+        kind = getattr(getattr(actions, "dtype", None), "kind", None)
+        if kind is not None and kind not in "biuf":
+            raise TypeError(
+                f"AuctionGame.step: actions.dtype={actions.dtype} is invalid: must be a real numeric dtype"
+            )
+        try:
+            return np.asarray(actions, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise TypeError(
+                f"AuctionGame.step: actions of type {type(actions).__name__} are invalid: must be a numeric "
+                f"array of shape {self._action_shape}"
+            ) from None
+
+    def _load_active(self, active: Any) -> np.ndarray | None:
+        """``None`` when every game is active (the fast path), else the validated ``(B,)`` bool mask."""
+        arr = active if isinstance(active, np.ndarray) else np.asarray(active)
+        if arr.dtype != np.bool_:
+            raise ValueError(
+                f"AuctionGame.step: active.dtype={arr.dtype} is invalid: must be bool (a mask of shape "
+                f"(n_games,) = ({self._n_games},))"
+            )
+        if arr.shape != (self._n_games,):
+            raise ValueError(
+                f"AuctionGame.step: active.shape={arr.shape} is invalid: expected (n_games,) = ({self._n_games},)"
+            )
+        if np.count_nonzero(arr) == self._n_games:
+            return None
+        return arr.copy()
+
+    def _load_nonfinite(self, a: np.ndarray, mask: np.ndarray | None) -> None:
+        """Slow path of the action load: NaN/inf somewhere. An error if a read entry is not finite."""
+        k = self._n_read
+        view = self._act_read
+        np.copyto(view, a.transpose(2, 1, 0)[:k])
+        read = self._free[1:].T if mask is None else self._free[1:].T & mask[:, None]
+        bad = ~np.isfinite(a[..., :k]) & read[..., None]
+        if bad.any():
+            g, s, c = (int(i) for i in np.argwhere(bad)[0])
+            raise ValueError(
+                f"AuctionGame.step: actions[{g}, {s}, {c}] ({ACTION_COLUMNS[c]}) = {a[g, s, c]} is invalid for "
+                f"the free seat {s} of game {g}: must be finite (NaN/inf is only allowed for seats that are not "
+                "free and for inactive games)"
+            )
+        # Only ignored entries are non-finite: neutralise them so that masked arithmetic stays finite.
+        np.copyto(view, 0.0, where=~np.isfinite(view))
+        np.maximum(view, self._lo, out=view)
 
     # ------------------------------------------------------------------ set-up
     def _setup(self) -> None:
@@ -289,19 +366,47 @@ class AuctionGame:
         B, n = self._n_games, cfg.n_bidders
         self._shape = (n, B)  # internal, seat-major
         self._action_shape = (B, n, 3)
+        self._finite_weights = np.full(B * n * 3, 1e-200)  # |a| <= 1.8e308: the sum stays < 1e110
         self._cols = np.arange(B)
         self._forward = cfg.forward
         self._textbook = cfg.textbook
         self._finite_reserve = not cfg.unlimited_reserve
-        self._dur_action = cfg.duration_rule == "action"
+        self._dur_action = cfg.duration_rule == "action" and cfg.rules == "paper"
         self._sp = cfg.mechanism == "second_price"
-        # Columns a free seat must provide finite: the duration only when it is read.
-        self._checked_cols = 3 if (self._dur_action and cfg.rules == "paper") else 2
-        self._lo3 = np.array([0.0, cfg.min_price, 1.0])[:, None, None]
-        self._hi3 = np.array([1.0, cfg.max_price, float(cfg.max_duration)])[:, None, None]
-        self._act = np.empty((3, n, B))
+        self._small = B < _SMALL_BATCH
+        # Action columns read from a free seat (and checked for NaN/inf): the duration only when it is read.
+        k = self._n_read = 3 if self._dur_action else 2
+        # Seat-major action buffer with a sentinel seat in row 0; rows: alpha, price, duration, seat index and
+        # (textbook) the private values in force. The sentinel (alpha 1, always submitting, score -max, price,
+        # duration and value 0, index -1) loses against every real bid, so each game has exactly one best row:
+        # ties are detected with one count, and the winner's price, duration, index (-1: no winner) and value
+        # are gathered with one product against the one-hot best row.
+        rows = 5 if self._textbook else 4
+        act = np.zeros((rows, n + 1, B))
+        act[0, 0] = 1.0
+        act[2, 1:] = float(cfg.fixed_duration)  # overwritten by the actions when the duration is an action
+        act[3] = np.arange(-1, n, dtype=np.float64)[:, None]
+        self._act = act
+        self._act_read = act[:k, 1:]
+        self._alpha_x, self._alpha = act[0], act[0, 1:]
+        self._price, self._dur = act[1, 1:], act[2, 1:]
+        self._values_row = act[4, 1:] if self._textbook else None
+        self._lo = np.array([0.0, cfg.min_price, 1.0])[:k, None, None]
+        self._hi = np.array([1.0, cfg.max_price, float(cfg.max_duration)])[:k, None, None]
+        self._max_price = float(cfg.max_price)
+        # One-hot best row as floats, and the winner gather: batched matmul for few games, einsum for many.
+        self._wf = np.zeros((n + 1, B))
+        self._wf_seats = self._wf[1:]
+        self._q_batched = act[1:].transpose(2, 0, 1)  # (B, rows - 1, n + 1)
+        self._wf_batched = self._wf.T[:, :, None]  # (B, n + 1, 1)
+        self._q_flat = act[1:].reshape(rows - 1, (n + 1) * B)
+        self._row_offsets = np.arange(n + 1, dtype=np.float64) * B  # flat index of row r, game b: r * B + b
+        self._cols_f = np.arange(B, dtype=np.float64)
+        self._nan_if_none = np.zeros(n + 1)  # indexed by the winner: NaN at -1 (no winner), else 0
+        self._nan_if_none[-1] = np.nan
         thr = cfg.thresholds
-        self._thr = np.ascontiguousarray(np.broadcast_to(thr[:, None], (n, B)))
+        self._thr_x = np.zeros((n + 1, B))  # sentinel threshold 0
+        self._thr_x[1:] = thr[:, None]
         self._backoff_possible = bool((thr > 0).any())
         mbd = float(cfg.max_backoff_duration)
         # Backoff of k = max(1, ceil(mbd * (thr - alpha) / thr)) steps; the engine computes the k - 1 steps left
@@ -311,28 +416,55 @@ class AuctionGame:
         )  # 1e-300: no overflow for tiny thresholds
         self._bo_c = np.ascontiguousarray(np.broadcast_to(bo_c[:, None], (n, B)))
         self._bo_off = 1.0 - mbd
-        self._fixed_dur = np.full((n, B), float(cfg.fixed_duration))
+        self._bb_rows = 3 if self._backoff_possible else 2  # fresh bool block: submit, [backoff,] free
         self._rule = resolve_scoring(cfg.scoring, cfg.forward, cfg.mode, cfg.duration_rule)
+        self._score_into = score_into(self._rule, cfg.forward, cfg.min_price)
+        self._score = np.zeros((n + 1, B))
+        self._score[0] = _SENTINEL
+        self._score_seats = self._score[1:]
+        self._reserve_price = cfg.reserve_price
         if cfg.reserve_price is not None:
             self._alone_price = float(cfg.reserve_price)
         else:
             self._alone_price = 0.0 if cfg.forward else float(cfg.max_price)
         self._cost_idle = -cfg.carrying_cost
         self._cost_submit = -(cfg.carrying_cost + cfg.joining_cost + cfg.entry_cost)
-        self._cost_backoff = -(cfg.carrying_cost + cfg.backoff_cost)
+        self._cost_delta = self._cost_submit - self._cost_idle
+        self._backoff_cost = float(cfg.backoff_cost)
+        self._penalty = float(cfg.bankruptcy_penalty)
         self._cost_win = cfg.carrying_cost + cfg.entry_cost
         self._cost_win_submit = (
             self._cost_win + self._cost_submit
         )  # winner's payoff on top of the submit cost
-        self._scale = feature_scale(cfg)
-        self._scale_game = self._scale[_F_GAME][:, None]
+        self._scale = scale = feature_scale(cfg)
+        self._scale_08 = np.array([scale[_F_RESERVE], scale[_F_LAST_PAYOFF]])[:, None, None]
+        self._scale_game = scale[_F_GAME][:, None]
+        self._scale_time = scale[_F_TIME]
+        self._length = cfg.game_length
+        self._g32 = np.zeros((4, B), dtype=np.float32)
+        self._scale_game_b = self._scale_game[:, :, None]
+        self._g32_b = self._g32[:, None, :]
         # Shared read-only results for the steps where nothing happens (saves allocations on the hot path).
         self._c_false = _constant((n, B), False, bool)
         self._c_nan = _constant((n, B), np.nan, np.float64)
         self._c_zero = _constant((n, B), 0.0, np.float64)
         self._c_false_b = _constant((B,), False, bool)
-        self._tmp = np.empty((7, n, B))
         self._c_nan_b = _constant((B,), np.nan, np.float64)
+        self._c_none_b = _constant((B,), -1, np.int64)
+        self._c_zero_x = _constant((n + 1, B), 0.0, np.float64)
+        self._tmp = np.empty((n, B))
+        self._tmp_x = np.empty((n + 1, B))
+        self._masked = np.empty((n + 1, B))
+        self._obs_shape = (N_FEATURES, n, B)
+        # Observation rows that never change: [own cost, n_bidders], the private value in paper mode, the
+        # reserve when unlimited (0).
+        self._const_rows = (
+            0 if not self._finite_reserve else (2 if self._textbook else 1),
+            _F_SEATS + 1,
+        )
+        self._wt = np.zeros((3, B))  # per game: winner's payoff term, payment, release step
+        self._wt_b = self._wt[:, None, :]
+        self._uniform_01 = cfg.value_low == 0.0 and cfg.value_high == 1.0
 
     def _init_state(self) -> None:
         cfg = self._config
@@ -340,21 +472,59 @@ class AuctionGame:
         n, B = self._shape
         # Observation buffer (F, n, B), float32, already normalised; constant rows are written once here.
         scale = self._scale
-        self._obs = np.zeros((N_FEATURES, n, B), dtype=np.float32)
-        self._obs[_F_COST] = cfg.carrying_cost * scale[_F_COST]
-        self._obs[_F_SEATS] = 1.0 * scale[_F_SEATS]
-        self._reserve = np.full((n, B), cfg.initial_reserve)
-        self._since = np.zeros((n, B))  # payoff accumulated since the seat's previous decision
-        self._release = np.zeros((2, n, B))  # paper rules: global step ending [service, backoff]
+        obs = self._obs = np.zeros((N_FEATURES, n, B), dtype=np.float32)
+        obs[_F_COST] = cfg.carrying_cost * scale[_F_COST]
+        obs[_F_SEATS] = 1.0 * scale[_F_SEATS]
+        lo, hi = self._const_rows
+        self._obs_const = obs[lo:hi].copy()
+        self._obs_rows = (
+            obs[0:9:8],
+            obs[_F_VALUE],
+            obs[_F_GAME],
+            obs[_F_OCCUPIED],
+            obs[_F_TIME],
+            obs[_F_LAST_PAYOFF],
+        )
+        # Money per seat, double-buffered (the step writes the other buffer, the old values stay available for
+        # the exact recomputation at a bankruptcy): rows reserve, payoff since the seat's previous decision,
+        # payoff of the seat's current game.
+        acc = self._acc = np.zeros((2, 3, n, B))
+        acc[:, 0] = cfg.initial_reserve
+        self._cur = 0
+        self._acc_reserve_flat = (acc[0, 0].reshape(-1), acc[1, 0].reshape(-1))
+        self._acc_views = (acc[0], acc[1])
+        self._r_min = float(cfg.initial_reserve)  # smallest reserve (the price cap cannot bind above max_price)
+        # Payments of the current game (Jain index), with the trash row 0 of the winner scatter.
+        self._pay_acc_x = np.zeros((n + 1, B))
+        self._pay_acc = self._pay_acc_x[1:]
+        self._pay_acc_flat = self._pay_acc_x.reshape(-1)
+        # Release steps (paper rules), in the game's clock: [service end, backoff end]; sentinel row 0.
+        self._release = np.zeros((2, n + 1, B))
+        self._rel0, self._rel1 = self._release[0, 1:], self._release[1, 1:]
+        self._release_flat = self._release[0].reshape(-1)
         self._counters = np.zeros((2, n, B))  # original rules: [service countdown, unused]
-        self._free = np.ones((n, B), dtype=bool)
-        self._game_acc = np.zeros((n, B))
-        self._pay_acc = np.zeros((n, B))
+        self._free = np.ones((n + 1, B), dtype=bool)  # sentinel row 0 always True
+        # [submitted, not free] as floats with the sentinel row 0 (never busy): one reduction counts both.
+        self._sb = np.zeros((2, n + 1, B))
+        self._sb_seats = self._sb[:, 1:]
+        self._sf_x = self._sb[0]
+        self._busy_x, self._busy = self._sb[1], self._sb[1, 1:]
         self._game = np.zeros((4, B))  # active_bids, occupied_bidders, last_price, last_duration
-        self._t = 0
-        self._global_step = 0
-        self._steps_left = float(cfg.game_length)
-        self._values = self._draw_values() if self._textbook else self._c_nan
+        self._game_b = self._game[:, None, :]
+        # Clocks: Python ints while every game is at the same step (the fast path), else per-game arrays.
+        self._sync = self._original is None
+        self._clock_s = 0
+        self._t_s = 0
+        self._clock_a = np.zeros(B)
+        self._t_a = np.zeros(B, dtype=np.int64)
+        self._n_steps = 0
+        self._steps_left = np.full(B, float(cfg.game_length))
+        if self._textbook:
+            self._values = self._draw_values()
+            assert self._values_row is not None
+            np.copyto(self._values_row, self._values)
+        else:
+            self._values = self._c_nan
         if self._original is not None:
             self._original.reset()
         self._publish()
@@ -362,128 +532,210 @@ class AuctionGame:
     def _publish(self) -> None:
         """Write the normalised dynamic features of the current state into the observation buffer."""
         obs, scale = self._obs, self._scale
+        acc = self._acc[self._cur]
         if self._finite_reserve:
-            np.multiply(self._reserve, scale[_F_RESERVE], out=obs[_F_RESERVE])
+            np.multiply(acc[0], scale[_F_RESERVE], out=obs[_F_RESERVE])
         if self._textbook:
             np.multiply(self._values, scale[_F_VALUE], out=obs[_F_VALUE])
-        obs[_F_GAME] = (self._game * self._scale_game)[:, None, :]
-        np.multiply(self._since, scale[_F_LAST_PAYOFF], out=obs[_F_LAST_PAYOFF])
-        np.logical_not(self._free, out=obs[_F_OCCUPIED])
-        obs[_F_TIME] = self._steps_left * scale[_F_TIME]
+        np.copyto(obs[_F_GAME], np.multiply(self._game, self._scale_game, out=self._g32)[:, None, :])
+        np.multiply(acc[1], scale[_F_LAST_PAYOFF], out=obs[_F_LAST_PAYOFF])
+        np.copyto(obs[_F_OCCUPIED], self._busy)
+        np.multiply(self._steps_left, self._scale_time, out=obs[_F_TIME])
 
     def _draw_values(self) -> np.ndarray:
         cfg = self._config
+        if self._uniform_01:  # the same numbers as uniform(0, 1): 0 + 1 * u
+            return self._rng.random(self._shape)
         return self._rng.uniform(cfg.value_low, cfg.value_high, self._shape)
 
-    # ------------------------------------------------------------------ validation
-    def _load_actions(self, actions: Any) -> np.ndarray:
-        """Check the actions and copy them, seat-major and clipped to the engine ranges, into ``(3, n, B)``."""
-        if type(actions) is np.ndarray and actions.dtype == np.float64:
-            a = actions
-        else:
-            kind = getattr(getattr(actions, "dtype", None), "kind", None)
-            if kind is not None and kind not in "biuf":
-                raise TypeError(
-                    f"AuctionGame.step: actions.dtype={actions.dtype} is invalid: must be a real numeric dtype"
-                )
-            try:
-                a = np.asarray(actions, dtype=np.float64)
-            except (TypeError, ValueError):
-                raise TypeError(
-                    f"AuctionGame.step: actions of type {type(actions).__name__} are invalid: must be a numeric "
-                    f"array of shape {self._action_shape}"
-                ) from None
-        if a.shape != self._action_shape:
-            raise ValueError(
-                f"AuctionGame.step: actions.shape={a.shape} is invalid: expected (n_games, n_bidders, 3) = "
-                f"{self._action_shape}"
-            )
-        act = self._act
-        k = self._checked_cols
-        # Fast path: one reduction over the whole array detects any NaN/inf (the rare slow path sorts it out).
-        if not math.isfinite(np.add.reduce(a, axis=None)):
-            np.copyto(act, a.transpose(2, 1, 0))
-            bad = ~np.isfinite(a[..., :k]) & self._free.T[..., None]
-            if bad.any():
-                g, s, c = (int(i) for i in np.argwhere(bad)[0])
-                raise ValueError(
-                    f"AuctionGame.step: actions[{g}, {s}, {c}] ({ACTION_COLUMNS[c]}) = {a[g, s, c]} is invalid for "
-                    f"the free seat {s} of game {g}: must be finite (NaN/inf is only allowed for seats that are "
-                    "not free)"
-                )
-            # Only ignored entries are non-finite: neutralise them so that masked arithmetic stays finite.
-            np.copyto(act, 0.0, where=~np.isfinite(act))
-            np.maximum(act, self._lo3, out=act)
-        else:
-            np.maximum(a.transpose(2, 1, 0), self._lo3, out=act)
-        np.minimum(act, self._hi3, out=act)
-        return act
+    def _set_free(self, free: np.ndarray) -> None:
+        """Set the seats' ``free`` mask (with the sentinel row) and the matching ``busy`` floats."""
+        free_x = np.empty((free.shape[0] + 1, free.shape[1]), dtype=bool)
+        free_x[0] = True
+        free_x[1:] = free
+        self._free = free_x
+        np.logical_not(free, out=self._busy)
+
+    # ------------------------------------------------------------------ clocks
+    def _clock_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(clock, step_in_game)`` per game, as arrays."""
+        if self._sync:
+            B = self._n_games
+            return np.full(B, float(self._clock_s)), np.full(B, self._t_s, dtype=np.int64)
+        return self._clock_a, self._t_a
+
+    def _desync(self) -> None:
+        if self._sync:
+            self._clock_a, self._t_a = self._clock_arrays()
+            self._sync = False
 
     # ------------------------------------------------------------------ paper rules / textbook mode
-    def _step_paper(self, act: np.ndarray) -> StepResult:
-        cfg = self._config
+    def _step_paper(self, mask: np.ndarray | None) -> StepResult:
+        n, B = self._shape
+        alpha, price, dur = self._alpha, self._price, self._dur
+        cur = self._cur
+        acc, acc_next = self._acc_views[cur], self._acc_views[1 - cur]
         # act is clipped to the documented ranges: alpha [0, 1], price [min, max], duration [1, max].
-        alpha = act[0]
-        price = act[1]
-        if self._finite_reserve:
-            np.minimum(price, self._reserve, out=price)
+        if self._finite_reserve and self._r_min < self._max_price:  # the cap cannot bind otherwise
+            np.minimum(price, acc[0], out=price)
         if self._dur_action:
-            dur = act[2]
-            np.rint(dur, out=dur)
-        else:
-            dur = self._fixed_dur
-        free = self._free
-        submit = alpha >= self._thr
-        submit &= free
-        backoff = free ^ submit if self._backoff_possible else self._c_false
-        if cfg.reserve_price is not None:
-            eligible = submit & (
-                (price >= cfg.reserve_price) if self._forward else (price <= cfg.reserve_price)
-            )
-        else:
-            eligible = submit
+            np.rint(dur, dur)
 
-        # Winner: best score among eligible seats, uniform random tie-break.
-        won, winner, masked = select_winner(
-            self._rule.score(price, dur, self._forward), eligible, self._rng, 0
-        )
-        has = winner >= 0
-        tmp = self._tmp  # scratch buffers: fresh large arrays cost page faults on every step
-        won_f = tmp[0]
-        np.copyto(won_f, won)
-        cols = self._cols
-        # Winner's bid and duration (0 where nobody won).
-        bid_w = price[winner, cols] * has
-        d_w = dur[winner, cols] * has
-        if self._sp:
-            clearing = critical_payment(
-                self._rule,
-                runner_up_score(masked, won, 0),
-                d_w,
-                self._forward,
-                self._alone_price,
-                cfg.reserve_price,
-            )
+        # Clocks: s_next is the clock after this step (release steps are in its units), per game if needed.
+        if mask is None and self._sync:
+            s_next: float | np.ndarray = float(self._clock_s + 1)
+            t_next = self._t_s + 1
+            n_ended = B if t_next >= self._length else 0
+            ended = None
         else:
-            clearing = bid_w
-        if self._textbook:
-            value_w = self._values[winner, cols] * has
-            win_payoff, payment = textbook_win_payoff(self._forward, value_w, clearing)
+            self._desync()
+            inc: int | np.ndarray = 1 if mask is None else mask
+            s_next = self._clock_a + inc
+            t_next_a = self._t_a + inc
+            ended = t_next_a >= self._length
+            n_ended = int(np.count_nonzero(ended))
+
+        # Decisions: the free seats of the active games. Seat arrays carry the sentinel in row 0.
+        free = self._free
+        if mask is None:
+            deciding = free
         else:
-            win_payoff, payment = paper_win_payoff(self._forward, bid_w, clearing, d_w)
+            deciding = free & mask
+            deciding[0] = True
+        # Fresh (the results keep views): submitted, [backed off,] free at the next step.
+        if self._backoff_possible:
+            submit_x, backoff_x, free_x = np.empty((3, n + 1, B), dtype=bool)
+            np.greater_equal(self._alpha_x, self._thr_x, submit_x)
+            np.logical_and(submit_x, deciding, submit_x)
+            np.greater(deciding, submit_x, backoff_x)  # deciding and not submitting
+            backoff = backoff_x[1:]
+        else:
+            submit_x, free_x = np.empty((2, n + 1, B), dtype=bool)
+            np.greater_equal(self._alpha_x, self._thr_x, submit_x)
+            np.logical_and(submit_x, deciding, submit_x)
+            backoff_x = backoff = self._c_false
+        if self._reserve_price is None:
+            eligible_x = submit_x
+        else:
+            r = self._reserve_price
+            eligible_x = submit_x & ((self._act[1] >= r) if self._forward else (self._act[1] <= r))
+            eligible_x[0] = True
+
+        # Winner: best score among eligible seats (the sentinel when none), uniform random tie-break.
+        self._score_into(price, dur, self._score_seats)
+        sf_x = self._sf_x  # submit as floats (with the busy floats below: one reduction counts both)
+        np.copyto(sf_x, submit_x)
+        if self._small:
+            masked = np.where(eligible_x, self._score, -np.inf)
+        else:  # branch-free (np.where is slow on large random masks): min(score, +inf or -inf)
+            cap = np.subtract(sf_x if eligible_x is submit_x else eligible_x, 0.5, out=self._tmp_x)
+            cap *= np.inf  # +-0.5 * inf: never 0 * inf
+            masked = np.minimum(self._score, cap, out=self._masked)
+        best = np.maximum.reduce(masked, axis=0)
+        won_x = np.equal(masked, best)
+        if np.count_nonzero(won_x) != B:  # a tie (or a NaN score) somewhere
+            won_x = self._break_ties(eligible_x[1:])
+        n_win = B - int(np.count_nonzero(won_x[0]))
 
         # Payoff: carrying cost for all, joining + entry for participants, backoff cost, winner's payoff.
-        submit_f = tmp[1]
-        np.copyto(submit_f, submit)
-        if self._cost_submit != self._cost_idle:
-            payoff = submit_f * (self._cost_submit - self._cost_idle)
-            payoff += self._cost_idle
+        cost_idle: float | np.ndarray = (
+            self._cost_idle if mask is None else np.where(mask, self._cost_idle, 0.0)
+        )
+        if self._cost_delta:
+            payoff_x = np.multiply(sf_x, self._cost_delta)
+            payoff_x += cost_idle
         else:
-            payoff = self._c_zero + self._cost_idle
-        if cfg.backoff_cost:
-            payoff -= backoff * cfg.backoff_cost
-        payoff += won_f * (win_payoff - self._cost_win_submit)
-        pay_seat = won_f * payment
+            payoff_x = np.add(self._c_zero_x, cost_idle)
+        if self._backoff_cost and self._backoff_possible:
+            payoff_x -= backoff_x * self._backoff_cost
+        payoff = payoff_x[1:]
+        clearing: np.ndarray = self._c_nan_b
+        if n_win:
+            wf = self._wf
+            np.copyto(wf, won_x)
+            fw: np.ndarray | None = None
+            if self._small:  # winner's price, duration, index and value: one batched product
+                w = np.matmul(self._q_batched, self._wf_batched)[:, :, 0].T
+            else:  # through the flat index of the best row (row 0, the sentinel, where nobody wins)
+                fw_f = np.matmul(self._row_offsets, wf)
+                fw_f += self._cols_f
+                fw = fw_f.astype(np.intp)
+                w = self._q_flat.take(fw, axis=1)
+            bid_w, d_w = w[0], w[1]
+            winner = w[2].astype(np.int64)
+            wt = self._wt
+            if self._sp:
+                np.copyto(masked, -np.inf, where=won_x)
+                clearing = critical_payment(
+                    self._rule,
+                    np.maximum.reduce(masked[1:], axis=0),
+                    d_w,
+                    self._forward,
+                    self._alone_price,
+                    self._reserve_price,
+                )
+            else:
+                clearing = bid_w
+            if self._textbook:
+                if self._forward:
+                    np.subtract(w[3], clearing, wt[0])
+                else:
+                    np.subtract(clearing, w[3], wt[0])
+                np.copyto(wt[1], clearing)
+                wt[0] -= self._cost_win_submit
+            elif self._forward:
+                np.multiply(clearing, d_w, wt[1])
+                np.subtract(bid_w, clearing, wt[0])
+                wt[0] *= d_w
+                wt[0] -= self._cost_win_submit
+            else:
+                np.multiply(clearing, d_w, wt[1])
+                np.subtract(wt[1], self._cost_win_submit, wt[0])
+            # The winner of step s is released at s + d + 1 (its old release step is <= s).
+            np.add(d_w, s_next, wt[2])
+            # Per seat: the winner's payoff term, payment and release step (row 0 takes them where nobody won).
+            if fw is None:
+                spread = np.multiply(wf, self._wt_b)
+                payoff_x += spread[0]
+                pay_x = spread[1]
+                self._pay_acc_x += pay_x
+                np.maximum(self._release[0], spread[2], out=self._release[0])
+            else:  # one entry per game: scattering is cheaper than products over every seat
+                payoff_flat = payoff_x.reshape(-1)
+                payoff_flat[fw] += wt[0]
+                pay_x = np.zeros((n + 1, B))
+                pay_x.reshape(-1)[fw] = wt[1]
+                self._pay_acc_flat[fw] += wt[1]
+                self._release_flat[fw] = wt[2]
+            pay_seat = pay_x[1:]
+        else:
+            winner = self._c_none_b
+            pay_seat = self._c_zero
+
+        # Money: since (reset where the seat decides), reserve, game payoff; the next buffer gets the sums.
+        busy = self._busy if mask is None else np.maximum(self._busy, ~mask)
+        since = acc[1]
+        np.multiply(since, busy, since)
+        np.add(acc, payoff, acc_next)
+        any_bankrupt = False
+        if self._finite_reserve:
+            low = np.minimum.reduce(self._acc_reserve_flat[1 - cur])
+            if low <= 0.0:
+                any_bankrupt = True
+            else:
+                self._r_min = float(low)
+
+        # Backoff for k steps: released at s + k.
+        if self._backoff_possible and np.count_nonzero(backoff_x):
+            left = np.multiply(alpha, self._bo_c, self._tmp)
+            left += self._bo_off
+            np.floor(left, left)  # -(k - 1)
+            np.subtract(s_next, left, left)
+            if self._small:
+                np.copyto(self._rel1, left, where=backoff)
+            else:  # masked copies are slow on large arrays: max with 0 where not backing off (releases >= 0)
+                np.multiply(left, backoff, left)
+                np.maximum(self._rel1, left, out=self._rel1)
 
         refill = self._c_zero
         bankrupt = self._c_false
@@ -492,99 +744,112 @@ class AuctionGame:
         extrinsic = self._c_nan
         game_end = self._c_false_b
         jain = self._c_nan_b
-        any_bankrupt = False
-        if self._finite_reserve:
-            reserve = self._reserve
-            new_reserve = np.add(reserve, payoff, out=tmp[2])
-            if np.minimum.reduce(new_reserve, axis=None) <= 0.0:
-                any_bankrupt = True
-                bankrupt = new_reserve <= 0.0
-                bankrupt_f = tmp[3]
-                np.copyto(bankrupt_f, bankrupt)
-                if cfg.bankruptcy_penalty:
-                    payoff -= bankrupt_f * cfg.bankruptcy_penalty
-                    # From the old reserve again (the same value where payoff did not change): exact conservation.
-                    np.add(reserve, payoff, out=new_reserve)
+        if any_bankrupt or n_ended:
+            refill, bankrupt, game_over, game_payoff, extrinsic, game_end, jain = self._events(
+                payoff, acc, acc_next, any_bankrupt, ended, n_ended
+            )
 
-        since = self._since
-        since *= ~free  # a seat that decided this step starts a new accumulation
-        since += payoff
-        self._game_acc += payoff
-        self._pay_acc += pay_seat
+        # Free at the next step: service and backoff both over.
+        busy_until = np.maximum(self._release[0], self._release[1], out=self._tmp_x)
+        np.less_equal(busy_until, s_next, free_x)
+        self._free = free_x
+        np.logical_not(free_x, self._busy_x)
 
-        # Release steps: a seat decides at global step s iff service and backoff both end by s. The winner of
-        # step s is released at s + d + 1, a seat backing off for k steps at s + k.
-        s_next = float(self._global_step + 1)
-        release = self._release
-        if self._n_games < 64:
-            np.copyto(release[0], dur + s_next, where=won)
-        else:  # scatter through the winner index (one winner per game): masked copies are slow on large B
-            rel_w = release[0][winner, cols]
-            rel_w += has * (d_w + s_next - rel_w)
-            release[0][winner, cols] = rel_w
-        if self._backoff_possible:
-            left = np.multiply(alpha, self._bo_c, out=tmp[4])
-            left += self._bo_off
-            np.floor(left, out=left)  # -(k - 1)
-            np.subtract(s_next, left, out=left)
-            np.copyto(release[1], left, where=backoff)
-
-        self._t += 1
-        self._global_step += 1
-        ended = self._t >= cfg.game_length
-        if any_bankrupt or ended:
-            over = np.ones(self._shape, dtype=bool) if ended else bankrupt
-            game_payoff = _nan_unless(over, self._game_acc)
-            if ended:
-                game_end = np.ones(self._n_games, dtype=bool)
-                jain = jain_index(self._pay_acc, axis=0, empty_value=cfg.jain_empty_value)
-            if cfg.extrinsic_signal == "payoff":
-                extrinsic = game_payoff
-            elif ended:
-                extrinsic = np.repeat(jain[None, :], cfg.n_bidders, axis=0)
-            game_over = over
-            if ended:
-                if self._finite_reserve:
-                    refill = cfg.initial_reserve - new_reserve
-                    new_reserve += refill
-                self._restart_paper()
-            else:
-                # Float masks: same-dtype multiplies are much faster than bool * float on large arrays.
-                keep = np.subtract(1.0, bankrupt_f, out=tmp[5])
-                if self._finite_reserve:
-                    refill = cfg.initial_reserve - new_reserve
-                    refill *= bankrupt_f  # exact: x * 1 = x; x * 0 = +-0
-                    new_reserve += refill
-                self._game_acc *= keep
-                release *= keep
-        if self._finite_reserve:
-            np.copyto(self._reserve, new_reserve)
-
-        busy_until = np.maximum(release[0], release[1], out=tmp[6])
-        free_next = busy_until <= s_next
-        self._free = free_next
+        # Market memory of each game (cleared at a game end).
         game = self._game
-        if not ended:
-            np.add.reduce(submit_f, axis=0, out=game[0])
-            game[1] = self.n_bidders - np.add.reduce(free_next, axis=0)
-            np.copyto(game[2], clearing, where=has)
-            np.copyto(game[3], d_w, where=has)
-        self._steps_left = float(cfg.game_length - self._t)
+        if n_ended < B:
+            if mask is None:
+                np.add.reduce(self._sb_seats, axis=1, out=game[0:2])  # bids, occupied seats
+            else:  # an inactive game keeps its market memory (its occupied count is unchanged anyway)
+                counts = np.add.reduce(self._sb_seats, axis=1)
+                np.copyto(game[0], counts[0], where=mask)
+                game[1] = counts[1]
+            if n_win == B:
+                if clearing is bid_w:
+                    np.copyto(game[2:4], w[0:2])
+                else:
+                    np.copyto(game[2], clearing)
+                    np.copyto(game[3], d_w)
+            elif n_win:
+                has = winner >= 0
+                np.copyto(game[2], clearing, where=has)
+                np.copyto(game[3], d_w, where=has)
+            if n_ended:
+                assert ended is not None
+                game *= ~ended
+
+        # Clocks advance.
+        if ended is None:
+            self._clock_s += 1
+            self._t_s = 0 if n_ended else t_next
+            steps_left: float | np.ndarray = float(self._length - self._t_s)
+        else:
+            if n_ended:
+                t_next_a *= ~ended
+            self._clock_a = s_next  # type: ignore[assignment]
+            self._t_a = t_next_a
+            steps_left = self._length - t_next_a.astype(np.float64)
+            if mask is not None:
+                self._maybe_resync()
+        self._n_steps += 1
+        self._cur = 1 - cur
+
+        # Observation. Many games: a fresh buffer (the results keep it), constant rows copied, the others written
+        # once. Few games: the persistent buffer and its row views, copied at the end (cheaper in calls).
+        if self._small:
+            obs = self._obs
+            rows_08, row_value, row_game, row_occupied, row_time, row_since = self._obs_rows
+        else:
+            obs = np.empty(self._obs_shape, dtype=np.float32)
+            lo, hi = self._const_rows
+            np.copyto(obs[lo:hi], self._obs_const)
+            rows_08, row_value, row_game = obs[0:9:8], obs[_F_VALUE], obs[_F_GAME]
+            row_occupied, row_time, row_since = obs[_F_OCCUPIED], obs[_F_TIME], obs[_F_LAST_PAYOFF]
+        if self._finite_reserve:
+            np.multiply(acc_next[0:2], self._scale_08, rows_08)
+        else:
+            np.multiply(acc_next[1], self._scale[_F_LAST_PAYOFF], row_since)
         values = self._values
         if self._textbook:
-            self._values = self._draw_values()
-        self._publish()
+            nxt = self._draw_values()
+            if mask is not None:  # drawn for every game, kept only for the active ones
+                np.copyto(nxt, values, where=~mask)
+            self._values = nxt
+            assert self._values_row is not None
+            np.copyto(self._values_row, nxt)
+            np.multiply(nxt, self._scale[_F_VALUE], row_value)
+        if self._small:  # one call (broadcasting into float32 is slow on large arrays)
+            np.multiply(self._game_b, self._scale_game_b, row_game)
+        else:
+            np.multiply(game, self._scale_game, self._g32)
+            np.copyto(row_game, self._g32_b)
+        np.copyto(row_occupied, self._busy)
+        if ended is None:
+            row_time.fill(steps_left * self._scale_time)
+        else:
+            np.multiply(steps_left, self._scale_time, row_time)
+        self._steps_left = steps_left  # type: ignore[assignment]
+        if self._small:
+            obs = obs.copy()
+        else:
+            self._obs = obs
 
+        if n_win == B:
+            clearing_out = clearing  # a view of this step's fresh winner gather (or a fresh SP payment)
+        elif n_win:
+            clearing_out = clearing + self._nan_if_none[winner]
+        else:
+            clearing_out = self._c_nan_b
         return StepResult._build(
             {
-                "obs": self.observe(),
+                "obs": obs.transpose(2, 1, 0),
                 "payoff": payoff.T,
                 "refill": refill.T,
-                "free": free_next.T,
-                "participated": submit.T,
-                "won": won.T,
+                "free": free_x[1:].T,
+                "participated": submit_x[1:].T,
+                "won": won_x[1:].T,
                 "backed_off": backoff.T,
-                "price": _nan_unless(submit, price).T,
+                "price": np.where(submit_x[1:], price, np.nan).T,
                 "payment": pay_seat.T,
                 "bankrupt": bankrupt.T,
                 "game_over": game_over.T,
@@ -592,37 +857,116 @@ class AuctionGame:
                 "extrinsic": extrinsic.T,
                 "game_end": game_end,
                 "jain": jain,
-                "clearing_price": np.where(has, clearing, np.nan),
+                "clearing_price": clearing_out,
                 "winner": winner,
                 "values": values.T,
             }
         )
 
-    def _restart_paper(self) -> None:
-        """Global game end: everybody restarts (occupancy, backoff, Jain window and market memory cleared)."""
-        self._t = 0
-        self._release[...] = 0.0
-        self._pay_acc[...] = 0.0
-        self._game_acc[...] = 0.0
-        self._game[...] = 0.0
-        self._since[...] = 0.0
+    def _break_ties(self, eligible: np.ndarray) -> np.ndarray:
+        """Exact winner selection for a step with a tie (or a NaN score): the one-hot best rows (sentinel row 0
+        where no seat wins). Semantics of :func:`~sb3_draco.envs.mechanisms.select_winner`."""
+        won, winner, _ = select_winner(self._score_seats, eligible, self._rng, 0)
+        won_x = np.empty((won.shape[0] + 1, won.shape[1]), dtype=bool)
+        won_x[1:] = won
+        np.less(winner, 0, out=won_x[0])
+        if np.count_nonzero(won_x) != won.shape[1]:  # a NaN best score: nobody wins that game
+            won &= np.cumsum(won, axis=0) == 1
+            won_x[0] = ~won.any(axis=0)
+        return won_x
 
+    def _events(
+        self,
+        payoff: np.ndarray,
+        acc: np.ndarray,
+        acc_next: np.ndarray,
+        any_bankrupt: bool,
+        ended: np.ndarray | None,
+        n_ended: int,
+    ) -> tuple[np.ndarray, ...]:
+        """Bankruptcies and game ends of this step (refills, restarts) and their result fields."""
+        cfg = self._config
+        B = self._n_games
+        new_reserve = acc_next[0]
+        game_acc = acc_next[2]
+        refill = self._c_zero
+        bankrupt = self._c_false
+        game_end = self._c_false_b
+        jain = self._c_nan_b
+        extrinsic = self._c_nan
+        if any_bankrupt:
+            bankrupt = new_reserve <= 0.0
+            # Few seats go bankrupt at once: work on their flat indices (acc rows and payoff are contiguous).
+            idx = np.flatnonzero(bankrupt)
+            if self._penalty:
+                payoff_flat = payoff.reshape(-1)
+                payoff_flat[idx] -= self._penalty
+                # From the old money again (the same value where payoff did not change): exact conservation.
+                p = payoff_flat[idx]
+                for row in range(3):
+                    acc_next[row].reshape(-1)[idx] = acc[row].reshape(-1)[idx] + p
+            if not n_ended:
+                game_payoff = np.empty(self._shape)
+                game_payoff.fill(np.nan)
+                game_payoff.reshape(-1)[idx] = game_acc.reshape(-1)[idx]
+                reserve_flat = new_reserve.reshape(-1)
+                refill = np.zeros(self._shape)
+                refill_flat = refill.reshape(-1)
+                refill_flat[idx] = cfg.initial_reserve - reserve_flat[idx]
+                reserve_flat[idx] += refill_flat[idx]
+                game_acc.reshape(-1)[idx] = 0.0
+                self._rel0.reshape(-1)[idx] = 0.0
+                self._rel1.reshape(-1)[idx] = 0.0
+                if cfg.extrinsic_signal == "payoff":
+                    extrinsic = game_payoff
+                self._r_min = 0.0  # a lower bound (the cap test only needs one); the next step measures it
+                return refill, bankrupt, bankrupt, game_payoff, extrinsic, game_end, jain
+        all_ended = n_ended == B
+        if all_ended:
+            over = np.ones(self._shape, dtype=bool)
+        else:
+            over = bankrupt | ended
+        game_payoff = np.where(over, game_acc, np.nan)
+        game_end = np.ones(B, dtype=bool) if ended is None else ended
+        jain = jain_index(self._pay_acc, axis=0, empty_value=cfg.jain_empty_value)
+        if not all_ended:
+            jain = np.where(ended, jain, np.nan)
+        if cfg.extrinsic_signal == "payoff":
+            extrinsic = game_payoff
+        else:
+            extrinsic = np.repeat(jain[None, :], cfg.n_bidders, axis=0)
+        if all_ended:
+            if self._finite_reserve:
+                refill = cfg.initial_reserve - new_reserve
+                new_reserve += refill
+            self._release[...] = 0.0
+            self._pay_acc_x[...] = 0.0
+            acc_next[1:] = 0.0  # since, game payoff
+            self._game[...] = 0.0
+        else:
+            # Float masks: same-dtype multiplies are much faster than bool * float on large arrays.
+            over_f = self._tmp
+            np.copyto(over_f, over)
+            keep = np.subtract(1.0, over_f)
+            if self._finite_reserve:
+                refill = cfg.initial_reserve - new_reserve
+                refill *= over_f  # exact: x * 1 = x; x * 0 = +-0
+                new_reserve += refill
+            game_acc *= keep
+            self._release[:, 1:] *= keep
+            keep_games = ~ended
+            self._release *= keep_games
+            self._pay_acc_x *= keep_games
+            acc_next[1:] *= keep_games  # since, game payoff
+        self._r_min = 0.0  # a lower bound (the cap test only needs one); the next step measures it
+        return refill, bankrupt, over, game_payoff, extrinsic, game_end, jain
 
-_NAN_BITS = np.uint64(0x7FF8000000000000)
-
-
-def _nan_unless(mask: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """``values`` where ``mask``, NaN elsewhere (a new array).
-
-    ``np.where`` branches per element, which is slow on large arrays with random masks; there the NaN is set
-    branch-free by OR-ing the quiet-NaN bit pattern into the masked-out entries (any such pattern is a NaN).
-    """
-    if mask.size < 64 * mask.shape[0]:
-        return np.where(mask, values, np.nan)
-    bits = np.logical_not(mask).astype(np.uint64)
-    bits *= _NAN_BITS
-    bits |= values.view(np.uint64)
-    return bits.view(np.float64)
+    def _maybe_resync(self) -> None:
+        """Back to the scalar clocks when every game is at the same step again (after masked steps)."""
+        c, t = self._clock_a, self._t_a
+        if (c == c[0]).all() and (t == t[0]).all():
+            self._clock_s, self._t_s = int(c[0]), int(t[0])
+            self._sync = True
 
 
 def _check_seed(seed: Any) -> None:

@@ -107,9 +107,10 @@ class HistoryBuffer:
         mask = np.asarray(mask, dtype=bool)
         if mask.shape != (self.n_rows,):
             raise ValueError(f"mask must have shape {(self.n_rows,)}, got {mask.shape}")
-        if not mask.any():
+        k = np.count_nonzero(mask)  # with axis=None a direct C call, cheaper than any()/all() on small masks
+        if k == 0:
             return
-        if mask.all():
+        if k == self.n_rows:
             self.push(features)
             return
         # Fancy indexing copies, so the shifted block is materialised before it is written back.

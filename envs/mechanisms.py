@@ -24,6 +24,7 @@ __all__ = [
     "resolve_scoring",
     "resolve_scoring_name",
     "runner_up_score",
+    "score_into",
     "select_winner",
     "textbook_win_payoff",
 ]
@@ -124,6 +125,34 @@ def register_scoring_rule(
     rule = ScoringRule(name, score, critical_price, description)
     SCORING_RULES[name] = rule
     return rule
+
+
+ScoreIntoFn = Callable[[np.ndarray, np.ndarray, np.ndarray], None]
+
+
+def score_into(rule: ScoringRule, forward: bool, min_price: float = 0.0) -> ScoreIntoFn:
+    """A function ``f(price, duration, out)`` writing ``rule.score(price, duration, forward)`` into ``out``.
+
+    The built-in rules write with one ufunc call and no temporary (the engine's hot path); the results are
+    bit-for-bit those of ``rule.score``. With ``min_price >= 1e-12`` (prices are clipped to it) the price floor
+    of ``duration_per_price`` cannot bind and is skipped. Any other rule is called and its result copied.
+
+    :param rule: the scoring rule
+    :param forward: the auction direction
+    :param min_price: the smallest price the caller passes
+    """
+    if rule.score is _price_score:
+        if forward:
+            return lambda price, duration, out: np.copyto(out, price)
+        return lambda price, duration, out: np.negative(price, out=out)
+    if rule.score is _service_per_price_score:
+        if forward:
+            return lambda price, duration, out: np.multiply(price, duration, out=out)
+        if min_price >= _PRICE_FLOOR:
+            return lambda price, duration, out: np.divide(duration, price, out=out)
+        return lambda price, duration, out: np.divide(duration, np.maximum(price, _PRICE_FLOOR), out=out)
+    score = rule.score
+    return lambda price, duration, out: np.copyto(out, score(price, duration, forward))
 
 
 def resolve_scoring_name(name: str, forward: bool, mode: str, duration_rule: str) -> str:

@@ -315,6 +315,7 @@ class OpponentSet:
             (opp, np.asarray(s, dtype=np.int64)) for opp, s in groups.values()
         ]
         self._layouts: dict[int, list[tuple[Opponent, np.ndarray, np.ndarray, np.ndarray]]] = {}
+        self._nan_values = np.full(0, np.nan)
 
     def __len__(self) -> int:
         return len(self.opponents)
@@ -355,7 +356,7 @@ class OpponentSet:
         self,
         out: np.ndarray,
         obs: np.ndarray,
-        values: np.ndarray,
+        values: np.ndarray | None,
         deciding: np.ndarray,
         windows: np.ndarray | None = None,
     ) -> None:
@@ -364,34 +365,52 @@ class OpponentSet:
 
         :param out: ``(B, n, 3)`` engine action array, written in place
         :param obs: ``(B, n, F)`` current observations
-        :param values: ``(B, n)`` private values
-        :param deciding: ``(B, n)`` bool, the rows that decide now (free seats of games being stepped)
+        :param values: ``(B, n)`` private values, or ``None`` when the game has none (paper mode: the opponents
+            get NaN)
+        :param deciding: ``(B, n)`` bool, the rows that decide now (free seats of games being stepped); False
+            outside the opponents' seats
         :param windows: ``(B, n, nu, F)`` decision windows (needed when some opponent reads history)
         """
-        for opp, seats, all_games, all_cols in self._layout(deciding.shape[0]):
-            sub = deciding[:, seats]
-            if sub.all():  # common case: every row of the object decides, in (game, seat) order
-                games, cols = all_games, all_cols
-            else:
-                games, idx = np.nonzero(sub)
-                if games.size == 0:
+        B = deciding.shape[0]
+        layout = self._layout(B)
+        single = len(layout) == 1
+        for opp, seats, all_games, all_cols in layout:
+            # np.count_nonzero with axis=None is a direct C call, cheaper than .all()/.any() on small arrays.
+            if single:  # one object plays every opponent seat: its rows are all the deciding rows
+                k = int(np.count_nonzero(deciding))
+                if k == all_games.size:
+                    games, cols = all_games, all_cols
+                elif k == 0:
                     continue
-                cols = seats[idx]
+                else:
+                    games, cols = np.nonzero(deciding)
+            else:
+                sub = deciding[:, seats]
+                k = int(np.count_nonzero(sub))
+                if k == all_games.size:  # every row of the object decides, in (game, seat) order
+                    games, cols = all_games, all_cols
+                elif k == 0:
+                    continue
+                else:
+                    games, idx = np.nonzero(sub)
+                    cols = seats[idx]
             win = None
             if opp.history is not None:
                 if windows is None:
                     raise RuntimeError(f"opponent {opp.name} reads history but the view keeps no windows")
                 win = windows[games, cols]
-            act = opp.act(obs[games, cols], win, values[games, cols])
+            vals = self._no_values(k) if values is None else values[games, cols]
+            act = opp.act(obs[games, cols], win, vals)
             if type(act) is not np.ndarray or act.dtype != np.float64:
                 act = np.asarray(act, dtype=np.float64)
-            if act.shape != (games.size, 3):
+            if act.shape != (k, 3):
                 raise ValueError(
                     f"opponent {opp.name} (seats {seats.tolist()}) returned engine actions of shape {act.shape}: "
-                    f"expected ({games.size}, 3)"
+                    f"expected ({k}, 3)"
                 )
-            # One reduction detects any NaN/inf (a finite sum that overflows is sorted out by the exact check).
-            if not math.isfinite(np.add.reduce(act[:, :2], axis=None)) and not np.isfinite(act[:, :2]).all():
+            # One reduction detects any NaN/inf; the exact check (alpha and price only: an unread duration may
+            # be anything) sorts out the rest.
+            if not math.isfinite(np.add.reduce(act, axis=None)) and not np.isfinite(act[:, :2]).all():
                 row = int(np.nonzero(~np.isfinite(act[:, :2]).all(axis=1))[0][0])
                 raise ValueError(
                     f"opponent {opp.name} at seat {int(cols[row])} of game {int(games[row])} returned the non-finite "
@@ -405,9 +424,17 @@ class OpponentSet:
         if cached is None:
             games = np.arange(n_games)
             cached = self._layouts[n_games] = [
-                (opp, seats, np.repeat(games, seats.size), np.tile(seats, n_games)) for opp, seats in self.groups
+                (opp, seats, np.repeat(games, seats.size), np.tile(seats, n_games))
+                for opp, seats in self.groups
             ]
         return cached
+
+    def _no_values(self, k: int) -> np.ndarray:
+        """A read-only NaN ``(k,)`` array (the values of a game without private values)."""
+        if self._nan_values.size < k:
+            self._nan_values = np.full(max(k, 2 * self._nan_values.size), np.nan)
+            self._nan_values.flags.writeable = False
+        return self._nan_values[:k]
 
 
 def make_opponents(

@@ -174,7 +174,7 @@ class OriginalRules:
         self.window = cfg.game_length + 1  # payment window [s - T, s]
         self.loc = np.ascontiguousarray(np.broadcast_to(cfg.thresholds[:, None], (n, B)))
         self.cols = np.arange(B)
-        self.counter = 0
+        self.counter = np.zeros(B, dtype=np.int64)  # the original's game counter, per game
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
@@ -189,27 +189,32 @@ class OriginalRules:
         self.ring_seat = np.full((self.window, B), -1, dtype=np.int64)  # winner per step, last T + 1 steps
         self.ring_pay = np.zeros((self.window, B))
         # Look-ahead of step 0's bookkeeping: the counter is incremented before the first decision.
-        self.counter = 1
-        self.game._steps_left = float(self.period + 1 - self.counter)
+        self.counter = np.ones(self.B, dtype=np.int64)
+        self.game._steps_left = (self.period + 1 - self.counter).astype(np.float64)
 
     def pending_views(self) -> tuple[np.ndarray, np.ndarray]:
         return self.pending.copy(), np.where(self.pending, self.created, -1)
 
     # ------------------------------------------------------------------ step
-    def step(self, act: np.ndarray) -> StepResult:
+    def step(self, act: np.ndarray, mask: np.ndarray | None = None) -> StepResult:
+        """One step of the games selected by ``mask`` (``None``: all); inactive games keep their state (their
+        pending bids are neither resolved nor carried over) and book nothing."""
         from sb3_draco.envs.game import StepResult
 
         g = self.game
         cfg = g.config
         n, B = self.n, self.B
         cols = self.cols
-        s = g._global_step
+        s = g._clock_a.astype(np.int64)  # per game: the step being played, in the game's own clock
         counters = g._counters
+        step_inc: int | np.ndarray = 1 if mask is None else mask
 
-        # Decisions of the free seats (engine units, already clipped; no reserve check).
-        alpha = act[0]
-        price = act[1]
-        free = g._free
+        # Decisions of the free seats (engine units, already clipped; no reserve check). Row 0 of the engine's
+        # arrays is its sentinel seat (paper rules only): the seats are rows 1..n.
+        alpha = act[0, 1:]
+        price = act[1, 1:]
+        free = g._free[1:] if mask is None else g._free[1:] & mask
+        # Drawn for every game (inactive ones included, then unused): the stream does not depend on the mask.
         theta = truncated_normal(g.rng, self.loc, THRESHOLD_SCALE)
         submit = free & (alpha >= theta)
         backoff = free & ~submit
@@ -224,8 +229,8 @@ class OriginalRules:
         self.queue[position[seats, games], games] = seats
         self.qlen = self.qlen + np.add.reduce(submit, axis=0)
 
-        # Broker: statistics as seen at allocation, winner over the whole list.
-        qlen = self.qlen
+        # Broker: statistics as seen at allocation, winner over the whole list (inactive games: empty list).
+        qlen = self.qlen if mask is None else self.qlen * mask
         n_submitted = qlen.astype(np.float64)
         n_active = np.add.reduce(counters[0] > 0, axis=0).astype(np.float64)
         q_safe = np.where(self.queue >= 0, self.queue, 0)
@@ -265,24 +270,34 @@ class OriginalRules:
         new_queue = np.full((n, B), -1, dtype=np.int64)
         carried = self.queue[1::2]
         new_queue[: carried.shape[0]] = np.where(positions[1::2] < qlen, carried, -1)
-        self.queue = new_queue
-        self.qlen = qlen // 2
+        if mask is None:
+            self.queue = new_queue
+            self.qlen = qlen // 2
+        else:  # inactive games keep their list
+            self.queue = np.where(mask, new_queue, self.queue)
+            self.qlen = np.where(mask, qlen // 2, self.qlen)
 
         # Jain window: prune the winner's entries older than s - T, then append (only when it wins).
         slot = s % self.window
-        self.ring_seat[slot] = -1
-        self.ring_pay[slot] = 0.0
+        if mask is None:
+            self.ring_seat[slot, cols] = -1
+            self.ring_pay[slot, cols] = 0.0
+        else:
+            self.ring_seat[slot[mask], cols[mask]] = -1
+            self.ring_pay[slot[mask], cols[mask]] = 0.0
         if activated.any():
             gw = cols[activated]
             mine = self.ring_seat[:, gw] == w_seat[gw]
             self.retained[w_seat[gw], gw] = (
                 np.add.reduce(np.where(mine, self.ring_pay[:, gw], 0.0), axis=0) + payment[gw]
             )
-            self.ring_seat[slot, gw] = w_seat[gw]
-            self.ring_pay[slot, gw] = payment[gw]
+            self.ring_seat[slot[gw], gw] = w_seat[gw]
+            self.ring_pay[slot[gw], gw] = payment[gw]
 
         # Payoffs: winner's payment, losers' joining cost, entry cost of resolved bids, carrying cost for all.
         payoff = np.full((n, B), -cfg.carrying_cost)
+        if mask is not None:
+            payoff *= mask  # inactive games book nothing
         payoff -= lost * cfg.joining_cost
         if cfg.entry_cost:
             payoff -= resolved * cfg.entry_cost
@@ -294,52 +309,63 @@ class OriginalRules:
         counters[0] = np.where(won, w_dur[None, :] + 1.0, counters[0])
 
         # Look-ahead: bookkeeping of step s + 1 (bankruptcy, counter, game end), then the service countdown.
-        reserve = g._reserve
+        money = g._acc[g._cur]  # reserve, since the seat's previous decision, game payoff
+        reserve = money[0]
         new_reserve = reserve + payoff
-        self.counter += 1
-        ended = self.counter > self.period
+        self.counter += step_inc
+        ended = self.counter > self.period  # (B,)
+        any_ended = bool(ended.any())
         bankrupt = new_reserve <= 0.0
         any_bankrupt = bool(bankrupt.any())
         if any_bankrupt and cfg.bankruptcy_penalty:
             payoff -= bankrupt * cfg.bankruptcy_penalty
             new_reserve = np.where(bankrupt, reserve + payoff, new_reserve)
-        over = np.ones((n, B), dtype=bool) if ended else bankrupt
-        game_over = over if (ended or any_bankrupt) else g._c_false
-        game_payoff = (
-            np.where(over, new_reserve - cfg.initial_reserve, np.nan) if (ended or any_bankrupt) else g._c_nan
-        )
-        refill = (
-            np.where(over, cfg.initial_reserve - new_reserve, 0.0) if (ended or any_bankrupt) else g._c_zero
-        )
+        game_acc = money[2]
+        game_acc += payoff
+        over = bankrupt | ended if any_ended else bankrupt
+        game_over = over if (any_ended or any_bankrupt) else g._c_false
+        game_payoff, refill = g._c_nan, g._c_zero
+        if any_ended or any_bankrupt:
+            if g._finite_reserve:  # the original's G: savings above the initial reserve
+                game_payoff = np.where(over, new_reserve - cfg.initial_reserve, np.nan)
+                refill = np.where(over, cfg.initial_reserve - new_reserve, 0.0)
+            else:  # unlimited reserve (no bankruptcy, no refill): the payoff cumulated over the game
+                game_payoff = np.where(over, game_acc, np.nan)
+            game_acc *= ~over
         new_reserve += refill
         np.copyto(reserve, new_reserve)
         game_end = g._c_false_b
         jain = g._c_nan_b
         extrinsic = g._c_nan
-        if ended:
-            self.counter = 0
-            game_end = np.ones(B, dtype=bool)
+        if any_ended:
+            self.counter[ended] = 0
+            game_end = ended
             jain = original_jain_index(self.retained, axis=0, empty_value=cfg.jain_empty_value)
+            jain = np.where(ended, jain, np.nan)
         if cfg.extrinsic_signal == "payoff":
             extrinsic = game_payoff
-        elif ended:
+        elif any_ended:
             extrinsic = np.repeat(jain[None, :], n, axis=0)
-        counters[0] = np.maximum(counters[0] - 1.0, 0.0)
+        counters[0] = np.maximum(counters[0] - step_inc, 0.0)
         free_next = ~self.pending & (counters[0] == 0.0)
-        g._free = free_next
+        g._set_free(free_next)
 
         # Observation features (the original's broker numbers are those of this allocation).
-        since = g._since
+        since = money[1]
         since *= ~free
         since += payoff
         game = g._game
-        game[0] = n_submitted
-        game[1] = n_active
+        if mask is None:
+            game[0] = n_submitted
+            game[1] = n_active
+        else:  # an inactive game keeps its broker numbers
+            game[0] = np.where(mask, n_submitted, game[0])
+            game[1] = np.where(mask, n_active, game[1])
         game[2] = np.where(activated, w_price, game[2])
         game[3] = np.where(activated, w_dur, game[3])
-        g._steps_left = float(self.period + 1 - self.counter)
-        g._global_step += 1
-        g._t = self.counter
+        g._steps_left = (self.period + 1 - self.counter).astype(np.float64)
+        g._clock_a += step_inc
+        g._n_steps += 1
 
         g._publish()
         return StepResult._build(

@@ -242,7 +242,8 @@ class AuctionParallelEnv(ParallelEnv):
         self._obs = res.obs
         acted = free
         self._free = np.array(res.free[0], dtype=bool)
-        self._values = np.array(self.game.state.values[0], dtype=np.float64)
+        if self.config.textbook:  # paper mode has no private values (NaN); game.state is not free to build
+            self._values = np.array(self.game.state.values[0], dtype=np.float64)
         self._pushed = np.zeros(n, dtype=bool)
         over = res.game_over[0]
         if self._hist is not None and over.any():

@@ -496,3 +496,60 @@ def test_scripted_bidder_instances_are_not_shared_between_envs() -> None:
     copy_b = b.opponents.groups[0][0].bidder  # type: ignore[attr-defined]
     assert copy_a is not bidder and copy_b is not bidder
     assert copy_a.config.mode == "paper" and copy_b.config.mode == "textbook"
+
+
+# --------------------------------------------------------------------------- fast paths
+@pytest.mark.parametrize(
+    ("config", "kwargs"),
+    [
+        (AuctionConfig.paper_fp(), {}),
+        (AuctionConfig.paper_sp(), {}),
+        (AuctionConfig.original_fp(), {}),
+        (AuctionConfig.original_sp(), {"backoff": False}),
+        (AuctionConfig.textbook_fp(), {"action_mode": "shading"}),
+        (AuctionConfig.textbook_sp(), {"backoff": True}),
+        (AuctionConfig.textbook_fp_reverse(), {"action_mode": "shading"}),
+        (AuctionConfig.textbook_fp_reverse(), {"action_mode": "shading", "reverse_shading": "mirror"}),
+        (AuctionConfig.textbook_sp_reverse(), {"action_mode": "shading", "shading_max": 1.2}),
+        (AuctionConfig.paper_fp(max_duration=4), {}),
+    ],
+)
+def test_engine_action_writer_matches_action_map(config: AuctionConfig, kwargs: dict) -> None:
+    # The view maps its checked actions without ActionMap.to_engine's per-call validation: same numbers.
+    from sb3_draco.envs import ActionMap
+    from sb3_draco.envs.bidder_env import _EngineActionWriter
+
+    amap = ActionMap(config, **kwargs)
+    writer = _EngineActionWriter(amap)
+    rng = np.random.default_rng(0)
+    a = rng.random((500, amap.size))
+    a[:20] = np.round(a[:20] * 8) / 8  # grid points: half-way durations round like to_engine's
+    values = rng.uniform(config.value_low, config.value_high, 500)
+    rows = np.full((500, 3), np.nan)
+    writer.init_rows(rows)
+    writer.write(rows, a, values)
+    np.testing.assert_array_equal(rows, amap.to_engine(a, values if amap.needs_values else None))
+
+
+def test_hidden_game_overs_keep_the_episode_accounting() -> None:
+    # rules="original": a seat's service and pending bid survive its game over, so after an episode end the
+    # game runs on until the seat decides again; a game over in that stretch (an episode without a decision of
+    # the seat) is reported in info, and every reported episode's rewards sum to its game payoff.
+    cfg = AuctionConfig.original_fp(initial_reserve=1.5, game_length=12)
+    env = BidderEnv(cfg, seed=3)
+    env.reset()
+    rng = np.random.default_rng(1)
+    total, hidden, episodes = 0.0, 0, 0
+    for _ in range(400):
+        _, r, _, trunc, info = env.step(rng.random(env.action_space.shape))
+        total += r
+        assert env.game.state.free[0, 0]  # every step ends at a decision of the seat
+        if "hidden_game_overs" in info:
+            assert trunc and len(info["hidden_game_payoffs"]) == info["hidden_game_overs"]
+            hidden += info["hidden_game_overs"]
+        if trunc:
+            episodes += 1
+            assert info["game_payoff"] == pytest.approx(total)
+            total = 0.0
+            env.reset()
+    assert hidden >= 3 and episodes >= 50

@@ -63,15 +63,17 @@ def test_checkers_on_registered_ids(env_id: str) -> None:
 def test_kwargs_override_config_fields_and_view_options() -> None:
     env = gym.make("sb3_draco/SecondPriceForward-v0", max_price=8.0, n_bidders=3, history=5, seat=2)
     inner = env.unwrapped
+    assert isinstance(inner, BidderEnv)
     assert inner.config.max_price == 8.0 and inner.config.n_bidders == 3
     assert inner.config.mechanism == "second_price"  # the preset is kept
     assert inner.observation_space.shape == (5, len(FEATURE_INDEX)) and inner.seat == 2
     obs, _ = env.reset(seed=0)
     assert obs[-1, FEATURE_INDEX["n_bidders"]] == pytest.approx(1 / 3)
-    tb = gym.make("sb3_draco/TextbookFirstPrice-v0", action_mode="absolute", n_bidders=2)
-    assert tb.unwrapped.action_map.action_mode == "absolute" and tb.unwrapped.config.textbook
-    custom = gym.make("sb3_draco/FirstPriceReverse-v0", config=AuctionConfig.textbook_sp())
-    assert custom.unwrapped.config == AuctionConfig.textbook_sp()
+    tb = gym.make("sb3_draco/TextbookFirstPrice-v0", action_mode="absolute", n_bidders=2).unwrapped
+    assert isinstance(tb, BidderEnv)
+    assert tb.action_map.action_mode == "absolute" and tb.config.textbook
+    custom = gym.make("sb3_draco/FirstPriceReverse-v0", config=AuctionConfig.textbook_sp()).unwrapped
+    assert isinstance(custom, BidderEnv) and custom.config == AuctionConfig.textbook_sp()
     with pytest.raises(ValueError, match="unknown argument"):
         gym.make("sb3_draco/FirstPriceReverse-v0", max_prize=8.0)
 
@@ -99,5 +101,5 @@ def test_sb3_accepts_the_id_string() -> None:
     model.learn(64)
     venv = make_vec_env("sb3_draco/FirstPriceReverse-v0", n_envs=2, seed=0, env_kwargs={"history": 3})
     obs = venv.reset()
-    assert obs.shape == (2, 3, len(FEATURE_INDEX))
+    assert isinstance(obs, np.ndarray) and obs.shape == (2, 3, len(FEATURE_INDEX))
     venv.step(np.full((2, 3), 0.5))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from stable_baselines3 import A2C, PPO
@@ -103,16 +105,173 @@ def test_terminal_observation_with_history() -> None:
     assert np.all(obs[:, :2] == 0.0)  # the new episode starts zero-padded
 
 
-def test_all_free_sync_idles_ready_games() -> None:
+def test_decision_sync_advances_only_the_waiting_games() -> None:
     cfg = AuctionConfig.paper_fp(initial_reserve=1000.0)
-    venv = AuctionVecEnv(cfg, n_games=2, opponents=ConstantBidder(price=5.0, duration=1), seed=0)
+    venv = AuctionVecEnv(cfg, n_games=3, opponents=ConstantBidder(price=5.0, duration=1), seed=0)
     venv.reset()
-    _, rew, _, infos = venv.step(np.stack([win(3), MAX_ASK]))
-    assert infos[0]["won"] and infos[0]["engine_steps"] == 4 and infos[0]["idle_steps"] == 0
-    assert not infos[1]["won"] and infos[1]["engine_steps"] == 4 and infos[1]["idle_steps"] == 3
+    _, rew, _, infos = venv.step(np.stack([win(3), MAX_ASK, win(1)]))
+    # Each game's transition is exactly its own: the winner of game 0 is away d + 1 = 4 engine steps, the loser
+    # of game 1 decides again after one, the winner of game 2 after two; nobody idles meanwhile.
+    assert [i["engine_steps"] for i in infos] == [4, 1, 2]
+    assert [i["won"] for i in infos] == [True, False, True]
     assert rew[0] == pytest.approx(0.1 * 3 - 4 * cfg.carrying_cost)
-    assert rew[1] == pytest.approx(-(cfg.carrying_cost + cfg.joining_cost) - 3 * cfg.carrying_cost)
-    assert venv.game.state.free[:, 0].all()  # every game is back at a decision
+    assert rew[1] == pytest.approx(-(cfg.carrying_cost + cfg.joining_cost))
+    assert rew[2] == pytest.approx(0.1 * 1 - 2 * cfg.carrying_cost)
+    # Games do not advance while they wait for the others: each game's clock counts its own steps only.
+    np.testing.assert_array_equal(venv.game.state.step_in_game, [4, 1, 2])
+    assert venv.game.state.free[:, 0].all()  # every game is back at a decision of the seat
+    _, _, _, infos = venv.step(np.stack([MAX_ASK, MAX_ASK, MAX_ASK]))
+    assert [i["engine_steps"] for i in infos] == [1, 1, 1]
+    np.testing.assert_array_equal(venv.game.state.step_in_game, [5, 2, 3])
+
+
+def expected_engine_steps(cfg: AuctionConfig, action: np.ndarray, info: dict) -> int:
+    """Paper rules: engine steps from a decision to the next one, from the seat's own action and outcome."""
+    if info["won"]:
+        return 1 + round(action[2] * (cfg.max_duration - 1)) + 1  # duration d, back after d + 1 steps
+    if info["backed_off"]:
+        thr, mbd = float(cfg.thresholds[0]), cfg.max_backoff_duration
+        return max(1, math.ceil(mbd * (thr - action[0]) / thr))
+    return 1
+
+
+@pytest.mark.parametrize("n_games", [1, 8])
+def test_the_seat_acts_in_every_game_at_every_step(n_games: int) -> None:
+    # No idling, no forced backoff: every transition of every game is the seat's own decision followed by
+    # exactly the engine steps its outcome occupies it (d + 1 after a win, the backoff length, 1 after a loss).
+    cfg = AuctionConfig.paper_fp(game_length=40)
+    venv = AuctionVecEnv(cfg, n_games=n_games, seed=1)
+    venv.reset()
+    rng = np.random.default_rng(0)
+    thr = float(cfg.thresholds[0])
+    checked = {"won": 0, "backed_off": 0, "lost": 0}
+    for _ in range(120):
+        actions = rng.random((n_games, 3))
+        _, _, _, infos = venv.step(actions)
+        assert venv.game.state.free[:, 0].all()
+        for a, info in zip(actions, infos):
+            assert info["acted"]
+            assert info["backed_off"] == (a[0] < thr)
+            assert (info["price"] is None) == (a[0] < thr)  # submitted exactly when the seat chose to
+            if "game_over" not in info:
+                assert info["engine_steps"] == expected_engine_steps(cfg, a, info)
+                checked["won" if info["won"] else "backed_off" if info["backed_off"] else "lost"] += 1
+    assert min(checked.values()) >= 5
+
+
+def deterministic_field() -> list:
+    """Deterministic opponents with distinct scores (duration / price): the paper engine draws nothing then."""
+    return [
+        ConstantBidder(price=0.5, duration=2),
+        ConstantBidder(price=0.8, duration=3),
+        ConstantBidder(price=1.1, alpha=0.05, duration=2),  # alpha below its threshold: always backs off
+        ConstantBidder(price=1.4, duration=1),
+        ConstantBidder(price=1.7, duration=4),
+    ]
+
+
+def test_every_game_is_exactly_a_bidder_env() -> None:
+    # The transitions of game i of AuctionVecEnv(n_games=k) are those of a BidderEnv fed game i's actions:
+    # observations (with history windows), rewards, episode ends (global ends and bankruptcies, at different
+    # times in different games), infos.
+    # Small costs keep the opponents' reserves above their asks (a price capped at the reserve could tie); the
+    # seat backs off half of the time (threshold 0.5) at a cost of 2, which bankrupts it now and then.
+    cfg = AuctionConfig.paper_fp(
+        game_length=20,
+        initial_reserve=10.0,
+        carrying_cost=0.1,
+        joining_cost=0.2,
+        backoff_cost=2.0,
+        backoff_threshold=(0.5, 0.1, 0.1, 0.1, 0.1, 0.1),
+    )
+    k, steps = 4, 90
+    rng = np.random.default_rng(7)
+    actions = rng.random((steps, k, 3))
+    venv = AuctionVecEnv(cfg, n_games=k, opponents=deterministic_field(), history=3, seed=0)
+    envs = [BidderEnv(cfg, opponents=deterministic_field(), history=3, seed=0) for _ in range(k)]
+    obs_v = venv.reset()
+    for i, env in enumerate(envs):
+        np.testing.assert_array_equal(env.reset()[0], obs_v[i])
+    ends = {"jain": 0, "bankrupt": 0, "won": 0}
+    for t in range(steps):
+        obs_v, rew_v, done_v, infos_v = venv.step(actions[t])
+        for i, env in enumerate(envs):
+            obs_e, r_e, _, trunc, info_e = env.step(actions[t, i])
+            info_v = dict(infos_v[i])
+            assert done_v[i] == trunc and np.float32(r_e) == rew_v[i]
+            ends["won"] += info_e["won"]
+            if trunc:
+                np.testing.assert_array_equal(info_v.pop("terminal_observation"), obs_e)
+                assert info_v.pop("TimeLimit.truncated")
+                ends["jain" if "jain" in info_e else "bankrupt"] += 1
+                obs_e, _ = env.reset()
+            assert info_v == info_e
+            np.testing.assert_array_equal(obs_e, obs_v[i])
+    assert ends["jain"] >= k and ends["bankrupt"] >= 2 and ends["won"] >= 10
+    clocks = np.asarray(venv.game.state.step_in_game)
+    assert len(set(clocks.tolist())) > 1  # the games are no longer in lock-step
+
+
+def rollout_stats(results: list[tuple[float, dict]]) -> dict[str, np.ndarray]:
+    return {
+        "engine_steps": np.array([i["engine_steps"] for _, i in results], dtype=float),
+        "won": np.array([i["won"] for _, i in results], dtype=float),
+        "reward": np.array([r for r, _ in results], dtype=float),
+    }
+
+
+def test_decision_sync_matches_bidder_env_in_distribution() -> None:
+    # Random opponents (the default field) and random actions: per-decision statistics of 8 games of one
+    # engine agree with those of BidderEnv. The forced idling of the former lock-step rule (46% of the seat's
+    # steps idle) moved the mean engine steps per decision by 45 and the mean reward by 11 standard errors.
+    cfg = AuctionConfig.paper_fp()
+    rng = np.random.default_rng(3)
+    vec: list[tuple[float, dict]] = []
+    venv = AuctionVecEnv(cfg, n_games=8, seed=11)
+    venv.reset()
+    for _ in range(250):
+        _, rew, _, infos = venv.step(rng.random((8, 3)))
+        vec += list(zip(rew.tolist(), infos))
+    single: list[tuple[float, dict]] = []
+    for seed in range(2):
+        env = BidderEnv(cfg, seed=100 + seed)
+        env.reset()
+        for _ in range(1000):
+            _, r, _, trunc, info = env.step(rng.random(3))
+            single.append((r, info))
+            if trunc:
+                env.reset()
+    a, b = rollout_stats(vec), rollout_stats(single)
+    for key in a:
+        se = np.sqrt(a[key].var() / a[key].size + b[key].var() / b[key].size)
+        z = (a[key].mean() - b[key].mean()) / se
+        assert abs(z) < 4.0, (key, a[key].mean(), b[key].mean(), z)
+
+
+def test_hidden_game_overs_original_rules() -> None:
+    # rules="original": service and pending bids survive a game over, so the seat may still be occupied after
+    # its episode ends; the game then runs on until the seat decides again. A game over in that stretch has no
+    # decision of the seat: it is reported, and every reported episode's rewards still sum to its game payoff.
+    cfg = AuctionConfig.original_fp(initial_reserve=1.5, game_length=12)
+    venv = AuctionVecEnv(cfg, n_games=4, seed=0)
+    venv.reset()
+    rng = np.random.default_rng(0)
+    total = np.zeros(4)
+    hidden = episodes = 0
+    for _ in range(150):
+        _, rew, done, infos = venv.step(rng.random((4, venv.action_space.shape[0])))
+        assert venv.game.state.free[:, 0].all()
+        total += rew
+        for i, info in enumerate(infos):
+            if "hidden_game_overs" in info:
+                assert info["game_over"] and done[i]  # hidden games follow an episode end in the same step
+                assert len(info["hidden_game_payoffs"]) == info["hidden_game_overs"]
+                hidden += info["hidden_game_overs"]
+            if done[i]:
+                episodes += 1
+                assert info["game_payoff"] == pytest.approx(total[i], abs=1e-4)  # float32 rewards
+                total[i] = 0.0
+    assert hidden >= 3 and episodes >= 50
 
 
 def test_step_sync_reports_no_op_transitions() -> None:
@@ -195,7 +354,7 @@ def test_bad_input() -> None:
     assert [i["clipped_action"] for i in infos] == [1, 1]
     with pytest.raises(ValueError, match="n_games=0 is invalid"):
         AuctionVecEnv(n_games=0)
-    with pytest.raises(ValueError, match="sync='later' is invalid: must be one of 'all_free', 'step'"):
+    with pytest.raises(ValueError, match="sync='later' is invalid: must be one of 'decision', 'step'"):
         AuctionVecEnv(sync="later")
     with pytest.raises(ValueError, match="reward_mode"):
         AuctionVecEnv(reward_mode="x")

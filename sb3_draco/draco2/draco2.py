@@ -631,7 +631,10 @@ class DRACO2(OnPolicyAlgorithm):
                 zeta = zeta.reshape(n_envs, -1)
                 zeta_env = th.maximum(th.minimum(zeta, high_t), low_t)
                 if self.fsp_mixer is not None:
-                    choice = self.fsp_mixer.choose_torch(self._tensor(self._last_obs), zeta)
+                    flat_obs = (
+                        obs_tensor if isinstance(obs_tensor, th.Tensor) else self._tensor(self._last_obs)
+                    )
+                    choice = self.fsp_mixer.choose_torch(flat_obs, zeta)
                     played = choice.played
                     is_br = choice.is_best_response.cpu().numpy()
                 else:
