@@ -1,10 +1,21 @@
 """``AuctionGame``: the vectorised engine of the repeated auction over ``n_games`` parallel games.
 
 One commodity per step and game. The engine takes the actions of all seats of all games in semantic units
-(``(n_games, n_bidders, 3)``: alpha, price, duration) and returns a :class:`StepResult`. There is no Python loop
-over games: every game advances with the same numpy operations. The paper's rules and the textbook mode are
-implemented here; ``rules="original"`` delegates the resolution to :mod:`sb3_draco.envs.original_rules`.
-See ``docs/architecture.md`` (contract) and ``docs/rules.md`` (the rules, with formulas).
+(``(n_games, n_bidders, 3)``: alpha, price, duration) and returns a :class:`StepResult`; ``step(actions,
+active=mask)`` advances only the selected games (each game has its own clock). There is no Python loop over
+games: every game advances with the same numpy operations, about 45 calls per step whatever ``n_games``. The
+paper's rules and the textbook mode are implemented here; ``rules="original"`` delegates the resolution to
+:mod:`sb3_draco.envs.original_rules`. See ``docs/architecture.md`` (contract), ``docs/rules.md`` (the rules,
+with formulas) and ``docs/benchmarks.md`` (speed).
+
+How the step stays cheap: seat arrays carry a sentinel seat in row 0 that always bids and loses against any real
+bid, so every game has exactly one best row (ties: one count; no winner: the sentinel) and the winner's price,
+duration, index and value come from one product with the one-hot best row. Money (reserve, payoff since the
+last decision, game payoff) is one double-buffered array updated with one call; the old buffer is kept for the
+exact recomputation at a bankruptcy. Work whose mask is empty is skipped with cheap checks (no winner, no
+backoff, a reserve cap that cannot bind). With many games the winner's bookkeeping and bankruptcies go through
+flat indices (one winner per game, few bankrupt seats) instead of products over every seat, which bounds the
+memory traffic. The results are bit for bit those of the straightforward formulation.
 """
 
 from __future__ import annotations
@@ -442,6 +453,7 @@ class AuctionGame:
         self._scale_time = scale[_F_TIME]
         self._length = cfg.game_length
         self._g32 = np.zeros((4, B), dtype=np.float32)
+        self._time32 = np.zeros(B, dtype=np.float32)
         self._scale_game_b = self._scale_game[:, :, None]
         self._g32_b = self._g32[:, None, :]
         # Shared read-only results for the steps where nothing happens (saves allocations on the hot path).
@@ -464,6 +476,7 @@ class AuctionGame:
         )
         self._wt = np.zeros((3, B))  # per game: winner's payoff term, payment, release step
         self._wt_b = self._wt[:, None, :]
+        self._wt_rows = (self._wt[0], self._wt[1], self._wt[2])
         self._uniform_01 = cfg.value_low == 0.0 and cfg.value_high == 1.0
 
     def _init_state(self) -> None:
@@ -493,7 +506,9 @@ class AuctionGame:
         self._cur = 0
         self._acc_reserve_flat = (acc[0, 0].reshape(-1), acc[1, 0].reshape(-1))
         self._acc_views = (acc[0], acc[1])
-        self._r_min = float(cfg.initial_reserve)  # smallest reserve (the price cap cannot bind above max_price)
+        self._r_min = float(
+            cfg.initial_reserve
+        )  # smallest reserve (the price cap cannot bind above max_price)
         # Payments of the current game (Jain index), with the trash row 0 of the winner scatter.
         self._pay_acc_x = np.zeros((n + 1, B))
         self._pay_acc = self._pay_acc_x[1:]
@@ -539,8 +554,9 @@ class AuctionGame:
             np.multiply(self._values, scale[_F_VALUE], out=obs[_F_VALUE])
         np.copyto(obs[_F_GAME], np.multiply(self._game, self._scale_game, out=self._g32)[:, None, :])
         np.multiply(acc[1], scale[_F_LAST_PAYOFF], out=obs[_F_LAST_PAYOFF])
-        np.copyto(obs[_F_OCCUPIED], self._busy)
-        np.multiply(self._steps_left, self._scale_time, out=obs[_F_TIME])
+        np.logical_not(self._free[1:], out=obs[_F_OCCUPIED])
+        # Per game, scaled in float32 first (broadcasting with a cast is slow on large arrays).
+        np.copyto(obs[_F_TIME], np.multiply(self._steps_left, self._scale_time, out=self._time32))
 
     def _draw_values(self) -> np.ndarray:
         cfg = self._config
@@ -549,12 +565,11 @@ class AuctionGame:
         return self._rng.uniform(cfg.value_low, cfg.value_high, self._shape)
 
     def _set_free(self, free: np.ndarray) -> None:
-        """Set the seats' ``free`` mask (with the sentinel row) and the matching ``busy`` floats."""
+        """Set the seats' ``free`` mask (rules="original"; the paper step keeps ``busy`` itself)."""
         free_x = np.empty((free.shape[0] + 1, free.shape[1]), dtype=bool)
         free_x[0] = True
         free_x[1:] = free
         self._free = free_x
-        np.logical_not(free, out=self._busy)
 
     # ------------------------------------------------------------------ clocks
     def _clock_arrays(self) -> tuple[np.ndarray, np.ndarray]:
@@ -634,13 +649,15 @@ class AuctionGame:
         best = np.maximum.reduce(masked, axis=0)
         won_x = np.equal(masked, best)
         if np.count_nonzero(won_x) != B:  # a tie (or a NaN score) somewhere
-            won_x = self._break_ties(eligible_x[1:])
+            won_x = self._break_ties(eligible_x[1:], won_x)
         n_win = B - int(np.count_nonzero(won_x[0]))
 
         # Payoff: carrying cost for all, joining + entry for participants, backoff cost, winner's payoff.
-        cost_idle: float | np.ndarray = (
-            self._cost_idle if mask is None else np.where(mask, self._cost_idle, 0.0)
-        )
+        if mask is None:
+            cost_idle: float | np.ndarray = self._cost_idle
+        else:
+            inactive_f = np.logical_not(mask).astype(np.float64)  # inactive games: busy, and book nothing
+            cost_idle = np.where(mask, self._cost_idle, 0.0)
         if self._cost_delta:
             payoff_x = np.multiply(sf_x, self._cost_delta)
             payoff_x += cost_idle
@@ -663,7 +680,8 @@ class AuctionGame:
                 w = self._q_flat.take(fw, axis=1)
             bid_w, d_w = w[0], w[1]
             winner = w[2].astype(np.int64)
-            wt = self._wt
+            wt0, wt1, wt2 = self._wt_rows
+            cws = self._cost_win_submit
             if self._sp:
                 np.copyto(masked, -np.inf, where=won_x)
                 clearing = critical_payment(
@@ -678,21 +696,23 @@ class AuctionGame:
                 clearing = bid_w
             if self._textbook:
                 if self._forward:
-                    np.subtract(w[3], clearing, wt[0])
+                    np.subtract(w[3], clearing, wt0)
                 else:
-                    np.subtract(clearing, w[3], wt[0])
-                np.copyto(wt[1], clearing)
-                wt[0] -= self._cost_win_submit
+                    np.subtract(clearing, w[3], wt0)
+                np.copyto(wt1, clearing)
+                if cws:  # x - 0 is x: skipped without costs
+                    np.subtract(wt0, cws, wt0)
             elif self._forward:
-                np.multiply(clearing, d_w, wt[1])
-                np.subtract(bid_w, clearing, wt[0])
-                wt[0] *= d_w
-                wt[0] -= self._cost_win_submit
+                np.multiply(clearing, d_w, wt1)
+                np.subtract(bid_w, clearing, wt0)
+                np.multiply(wt0, d_w, wt0)
+                if cws:
+                    np.subtract(wt0, cws, wt0)
             else:
-                np.multiply(clearing, d_w, wt[1])
-                np.subtract(wt[1], self._cost_win_submit, wt[0])
+                np.multiply(clearing, d_w, wt1)
+                np.subtract(wt1, cws, wt0)
             # The winner of step s is released at s + d + 1 (its old release step is <= s).
-            np.add(d_w, s_next, wt[2])
+            np.add(d_w, s_next, wt2)
             # Per seat: the winner's payoff term, payment and release step (row 0 takes them where nobody won).
             if fw is None:
                 spread = np.multiply(wf, self._wt_b)
@@ -702,18 +722,18 @@ class AuctionGame:
                 np.maximum(self._release[0], spread[2], out=self._release[0])
             else:  # one entry per game: scattering is cheaper than products over every seat
                 payoff_flat = payoff_x.reshape(-1)
-                payoff_flat[fw] += wt[0]
+                payoff_flat[fw] += wt0
                 pay_x = np.zeros((n + 1, B))
-                pay_x.reshape(-1)[fw] = wt[1]
-                self._pay_acc_flat[fw] += wt[1]
-                self._release_flat[fw] = wt[2]
+                pay_x.reshape(-1)[fw] = wt1
+                self._pay_acc_flat[fw] += wt1
+                self._release_flat[fw] = wt2
             pay_seat = pay_x[1:]
         else:
             winner = self._c_none_b
             pay_seat = self._c_zero
 
         # Money: since (reset where the seat decides), reserve, game payoff; the next buffer gets the sums.
-        busy = self._busy if mask is None else np.maximum(self._busy, ~mask)
+        busy = self._busy if mask is None else np.maximum(self._busy, inactive_f)
         since = acc[1]
         np.multiply(since, busy, since)
         np.add(acc, payoff, acc_next)
@@ -789,7 +809,7 @@ class AuctionGame:
             self._clock_a = s_next  # type: ignore[assignment]
             self._t_a = t_next_a
             steps_left = self._length - t_next_a.astype(np.float64)
-            if mask is not None:
+            if mask is not None and s_next[0] == s_next[-1]:  # type: ignore[index]
                 self._maybe_resync()
         self._n_steps += 1
         self._cur = 1 - cur
@@ -826,8 +846,8 @@ class AuctionGame:
         np.copyto(row_occupied, self._busy)
         if ended is None:
             row_time.fill(steps_left * self._scale_time)
-        else:
-            np.multiply(steps_left, self._scale_time, row_time)
+        else:  # per game: scaled in float32 first (broadcasting with a cast is slow)
+            np.copyto(row_time, np.multiply(steps_left, self._scale_time, out=self._time32))
         self._steps_left = steps_left  # type: ignore[assignment]
         if self._small:
             obs = obs.copy()
@@ -863,16 +883,29 @@ class AuctionGame:
             }
         )
 
-    def _break_ties(self, eligible: np.ndarray) -> np.ndarray:
-        """Exact winner selection for a step with a tie (or a NaN score): the one-hot best rows (sentinel row 0
-        where no seat wins). Semantics of :func:`~sb3_draco.envs.mechanisms.select_winner`."""
-        won, winner, _ = select_winner(self._score_seats, eligible, self._rng, 0)
-        won_x = np.empty((won.shape[0] + 1, won.shape[1]), dtype=bool)
-        won_x[1:] = won
-        np.less(winner, 0, out=won_x[0])
-        if np.count_nonzero(won_x) != won.shape[1]:  # a NaN best score: nobody wins that game
-            won &= np.cumsum(won, axis=0) == 1
-            won_x[0] = ~won.any(axis=0)
+    def _break_ties(self, eligible: np.ndarray, won_x: np.ndarray) -> np.ndarray:
+        """Winner selection for a step where some game has several best rows: the one-hot best rows (sentinel row
+        0 where no seat wins), with the semantics and random draws of
+        :func:`~sb3_draco.envs.mechanisms.select_winner` (which handles NaN scores and scores equal to the
+        sentinel's exactly)."""
+        per_game = np.add.reduce(won_x, axis=0)
+        if np.count_nonzero(per_game) != per_game.shape[0] or np.count_nonzero(won_x[0] & (per_game > 1)):
+            won, _, _ = select_winner(self._score_seats, eligible, self._rng, 0)
+            exact = np.empty_like(won_x)
+            exact[1:] = won
+            exact[0] = ~won.any(axis=0)  # a NaN best score: nobody wins that game
+            return exact
+        # Ties among real seats: the tied seat with the largest uniform key wins (one key per seat and game).
+        won = won_x[1:]
+        keys = self._rng.random(won.shape)
+        keys += 1.0
+        keys *= won
+        won_new = keys == np.maximum.reduce(keys, axis=0)
+        has = ~won_x[0]
+        won_new &= has
+        if np.count_nonzero(won_new) != np.count_nonzero(has):  # equal keys (probability ~1e-16): the first
+            won_new &= np.cumsum(won_new, axis=0) == 1
+        won_x[1:] = won_new
         return won_x
 
     def _events(
@@ -897,7 +930,7 @@ class AuctionGame:
         if any_bankrupt:
             bankrupt = new_reserve <= 0.0
             # Few seats go bankrupt at once: work on their flat indices (acc rows and payoff are contiguous).
-            idx = np.flatnonzero(bankrupt)
+            idx = bankrupt.reshape(-1).nonzero()[0]
             if self._penalty:
                 payoff_flat = payoff.reshape(-1)
                 payoff_flat[idx] -= self._penalty
@@ -921,21 +954,11 @@ class AuctionGame:
                     extrinsic = game_payoff
                 self._r_min = 0.0  # a lower bound (the cap test only needs one); the next step measures it
                 return refill, bankrupt, bankrupt, game_payoff, extrinsic, game_end, jain
-        all_ended = n_ended == B
-        if all_ended:
+        if n_ended == B:  # every game ends (the synchronised case): restart everything
             over = np.ones(self._shape, dtype=bool)
-        else:
-            over = bankrupt | ended
-        game_payoff = np.where(over, game_acc, np.nan)
-        game_end = np.ones(B, dtype=bool) if ended is None else ended
-        jain = jain_index(self._pay_acc, axis=0, empty_value=cfg.jain_empty_value)
-        if not all_ended:
-            jain = np.where(ended, jain, np.nan)
-        if cfg.extrinsic_signal == "payoff":
-            extrinsic = game_payoff
-        else:
-            extrinsic = np.repeat(jain[None, :], cfg.n_bidders, axis=0)
-        if all_ended:
+            game_payoff = game_acc.copy()
+            game_end = np.ones(B, dtype=bool) if ended is None else ended
+            jain = jain_index(self._pay_acc, axis=0, empty_value=cfg.jain_empty_value)
             if self._finite_reserve:
                 refill = cfg.initial_reserve - new_reserve
                 new_reserve += refill
@@ -943,21 +966,31 @@ class AuctionGame:
             self._pay_acc_x[...] = 0.0
             acc_next[1:] = 0.0  # since, game payoff
             self._game[...] = 0.0
-        else:
-            # Float masks: same-dtype multiplies are much faster than bool * float on large arrays.
-            over_f = self._tmp
-            np.copyto(over_f, over)
-            keep = np.subtract(1.0, over_f)
+        else:  # some games end (clocks apart after masked steps): work on their columns and the seats over
+            assert ended is not None
+            game_end = ended
+            cols = np.flatnonzero(ended)
+            over = bankrupt | ended
+            game_payoff = np.where(over, game_acc, np.nan)
+            jain = np.full(B, np.nan)
+            jain[cols] = jain_index(self._pay_acc[:, cols], axis=0, empty_value=cfg.jain_empty_value)
+            idx = np.flatnonzero(over)
             if self._finite_reserve:
-                refill = cfg.initial_reserve - new_reserve
-                refill *= over_f  # exact: x * 1 = x; x * 0 = +-0
-                new_reserve += refill
-            game_acc *= keep
-            self._release[:, 1:] *= keep
-            keep_games = ~ended
-            self._release *= keep_games
-            self._pay_acc_x *= keep_games
-            acc_next[1:] *= keep_games  # since, game payoff
+                reserve_flat = new_reserve.reshape(-1)
+                refill = np.zeros(self._shape)
+                refill_flat = refill.reshape(-1)
+                refill_flat[idx] = cfg.initial_reserve - reserve_flat[idx]
+                reserve_flat[idx] += refill_flat[idx]
+            game_acc.reshape(-1)[idx] = 0.0
+            self._rel0.reshape(-1)[idx] = 0.0
+            self._rel1.reshape(-1)[idx] = 0.0
+            self._release[:, 0, cols] = 0.0
+            self._pay_acc_x[:, cols] = 0.0
+            acc_next[1][:, cols] = 0.0  # since
+        if cfg.extrinsic_signal == "payoff":
+            extrinsic = game_payoff
+        else:
+            extrinsic = np.repeat(jain[None, :], cfg.n_bidders, axis=0)
         self._r_min = 0.0  # a lower bound (the cap test only needs one); the next step measures it
         return refill, bankrupt, over, game_payoff, extrinsic, game_end, jain
 

@@ -127,7 +127,7 @@ def register_scoring_rule(
     return rule
 
 
-ScoreIntoFn = Callable[[np.ndarray, np.ndarray, np.ndarray], None]
+ScoreIntoFn = Callable[[np.ndarray, np.ndarray, np.ndarray], object]  # writes into its third argument
 
 
 def score_into(rule: ScoringRule, forward: bool, min_price: float = 0.0) -> ScoreIntoFn:
@@ -187,7 +187,8 @@ def select_winner(
     When some game has a tie, one uniform key per seat is drawn (once per call, from ``rng``); the tied seat
     with the largest key wins, so every tied seat wins with the same probability.
 
-    :param scores: scores, seats along ``axis`` (values of ineligible seats are ignored, they may be NaN)
+    :param scores: scores, seats along ``axis`` (values of ineligible seats are ignored, they may be NaN; a game
+        where an eligible score is NaN has no winner)
     :param eligible: bool, same shape
     :param rng: the generator of the tie-break keys
     :param axis: the seat axis (-1 for ``(B, n)`` arrays, 0 for the engine's seat-major ``(n, B)`` arrays)
@@ -215,7 +216,7 @@ def select_winner(
         best = np.maximum.reduce(masked, axis=0)
     won = masked == best
     won &= eligible_f
-    has = best != -np.inf
+    has = best > -np.inf  # False for NaN: an eligible NaN score leaves its game without a winner
     n_games_with_bid = np.count_nonzero(has)
     if np.count_nonzero(won) != n_games_with_bid:  # some game has a tie
         # The tied seat with the largest uniform key wins (uniform among the tied); keys are drawn once.

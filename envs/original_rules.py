@@ -16,7 +16,8 @@ What is reproduced (``docs/rules.md`` has the table of differences with ``rules=
 * losers pay the joining cost, every seat the carrying cost; a winner is released at ``t + d + 1``;
 * bankruptcy (reserve <= 0) and the game end are detected at the start of the next step (no penalty beyond
   ``config.bankruptcy_penalty``, 0 in the presets); ``G = reserve - initial_reserve``; the game counter is not
-  reset by a bankruptcy; period ``game_length + 1`` (games end at global steps 150, 301, 452, ...);
+  reset by a bankruptcy; period ``game_length + 1`` (games end at their steps 150, 301, 452, ...: each game
+  has its own clock, and an inactive game of a masked step keeps its whole state);
 * Jain index with fixed ``n = n_bidders``, ``jain_empty_value`` (0.5 in the presets) when empty, each seat's
   payment window pruned only when it wins again; SP records the winner's payoff, not a payment.
 
@@ -320,8 +321,9 @@ class OriginalRules:
         if any_bankrupt and cfg.bankruptcy_penalty:
             payoff -= bankrupt * cfg.bankruptcy_penalty
             new_reserve = np.where(bankrupt, reserve + payoff, new_reserve)
-        game_acc = money[2]
-        game_acc += payoff
+        game_acc = money[2]  # only needed (and kept) with an unlimited reserve
+        if not g._finite_reserve:
+            game_acc += payoff
         over = bankrupt | ended if any_ended else bankrupt
         game_over = over if (any_ended or any_bankrupt) else g._c_false
         game_payoff, refill = g._c_nan, g._c_zero
@@ -331,7 +333,7 @@ class OriginalRules:
                 refill = np.where(over, cfg.initial_reserve - new_reserve, 0.0)
             else:  # unlimited reserve (no bankruptcy, no refill): the payoff cumulated over the game
                 game_payoff = np.where(over, game_acc, np.nan)
-            game_acc *= ~over
+                game_acc *= ~over
         new_reserve += refill
         np.copyto(reserve, new_reserve)
         game_end = g._c_false_b

@@ -355,3 +355,28 @@ def test_money_conservation_with_masks(preset: str, seed: int, B: int) -> None:
         np.testing.assert_array_equal(g.state.reserve, before + r.payoff + r.refill)
         assert np.isnan(r.game_payoff[~r.game_over]).all()
         assert not np.isnan(r.game_payoff[r.game_over]).any()
+
+
+@pytest.mark.parametrize("B", [2, 40])  # dense (few games) and index-based (many games) winner bookkeeping
+def test_a_nan_score_leaves_its_game_without_winner(B: int) -> None:
+    """A user scoring rule returning NaN: that game has no winner (as in ``select_winner``), the others play."""
+    from sb3_draco.envs.mechanisms import SCORING_RULES, register_scoring_rule
+
+    register_scoring_rule(
+        "test_nan_above_5",
+        lambda p, d, fwd: np.where(p < 5.0, -p, np.nan),
+        lambda s, d, fwd: -s,
+        overwrite=True,
+    )
+    try:
+        cfg = AuctionConfig.paper_fp(n_bidders=3, scoring="test_nan_above_5")
+        g = AuctionGame(cfg, n_games=B, seed=0)
+        a = np.tile([[1.0, 2.0, 1.0], [1.0, 3.0, 1.0], [1.0, 4.0, 1.0]], (B, 1, 1))
+        a[0, 2, 1] = 6.0  # game 0: a NaN score
+        before = g.state.reserve.copy()
+        r = g.step(a)
+        np.testing.assert_array_equal(g.state.reserve, before + r.payoff + r.refill)
+        assert r.winner[0] == -1 and not r.won[0].any() and np.isnan(r.clearing_price[0])
+        assert (r.winner[1:] == 0).all() and (r.clearing_price[1:] == 2.0).all()
+    finally:
+        SCORING_RULES.pop("test_nan_above_5")
