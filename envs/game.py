@@ -378,7 +378,6 @@ class AuctionGame:
         self._shape = (n, B)  # internal, seat-major
         self._action_shape = (B, n, 3)
         self._finite_weights = np.full(B * n * 3, 1e-200)  # |a| <= 1.8e308: the sum stays < 1e110
-        self._cols = np.arange(B)
         self._forward = cfg.forward
         self._textbook = cfg.textbook
         self._finite_reserve = not cfg.unlimited_reserve
@@ -427,7 +426,6 @@ class AuctionGame:
         )  # 1e-300: no overflow for tiny thresholds
         self._bo_c = np.ascontiguousarray(np.broadcast_to(bo_c[:, None], (n, B)))
         self._bo_off = 1.0 - mbd
-        self._bb_rows = 3 if self._backoff_possible else 2  # fresh bool block: submit, [backoff,] free
         self._rule = resolve_scoring(cfg.scoring, cfg.forward, cfg.mode, cfg.duration_rule)
         self._score_into = score_into(self._rule, cfg.forward, cfg.min_price)
         self._score = np.zeros((n + 1, B))
