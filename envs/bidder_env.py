@@ -769,7 +769,43 @@ class _EpisodeEnds:
             infos[g]["hidden_game_payoffs"] = payoffs
 
 
-class BidderEnv(gym.Env):
+class SeatViewProperties:
+    """Read-only properties shared by the views built on one :class:`SeatRunner` (``self._runner``)."""
+
+    _runner: SeatRunner
+
+    @property
+    def seat(self) -> int:
+        """The seat this view exposes."""
+        return self._runner.seat
+
+    @property
+    def reward_mode(self) -> str:
+        """The reward mode."""
+        return self._runner.reward_mode
+
+    @property
+    def history(self) -> int | None:
+        """The history length ``nu`` (``None``: no history)."""
+        return self._runner.history
+
+    @property
+    def action_map(self) -> ActionMap:
+        """The action map (normalised action -> engine action)."""
+        return self._runner.action_map
+
+    @property
+    def game(self) -> AuctionGame:
+        """The underlying engine."""
+        return self._runner.game
+
+    @property
+    def opponents(self) -> OpponentSet:
+        """The opponents of the other seats."""
+        return self._runner.opponents
+
+
+class BidderEnv(SeatViewProperties, gym.Env):
     """
     A gymnasium env for one seat of the repeated auction; the other seats are played by opponents.
 
@@ -846,37 +882,6 @@ class BidderEnv(gym.Env):
         self.action_space = self._runner.action_space
         self._action_shape = self.action_space.shape
         self._seed = self._runner.seed
-
-    # ------------------------------------------------------------------ properties
-    @property
-    def seat(self) -> int:
-        """The seat this env exposes."""
-        return self._runner.seat
-
-    @property
-    def reward_mode(self) -> str:
-        """The reward mode."""
-        return self._runner.reward_mode
-
-    @property
-    def history(self) -> int | None:
-        """The history length ``nu`` (``None``: no history)."""
-        return self._runner.history
-
-    @property
-    def action_map(self) -> ActionMap:
-        """The action map (normalised action -> engine action)."""
-        return self._runner.action_map
-
-    @property
-    def game(self) -> AuctionGame:
-        """The underlying engine (one game)."""
-        return self._runner.game
-
-    @property
-    def opponents(self) -> OpponentSet:
-        """The opponents of the other seats."""
-        return self._runner.opponents
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(

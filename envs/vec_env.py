@@ -27,16 +27,13 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from sb3_draco.envs.actions import ActionMap
-from sb3_draco.envs.bidder_env import SeatRunner, resolve_config
+from sb3_draco.envs.bidder_env import SeatRunner, SeatViewProperties, resolve_config
 from sb3_draco.envs.config import AuctionConfig
-from sb3_draco.envs.game import AuctionGame
-from sb3_draco.envs.opponents import OpponentSet
 
 __all__ = ["AuctionVecEnv"]
 
 
-class AuctionVecEnv(VecEnv):
+class AuctionVecEnv(SeatViewProperties, VecEnv):
     """
     One seat of ``n_games`` parallel games of one :class:`~sb3_draco.envs.game.AuctionGame`, as an SB3 VecEnv.
 
@@ -103,39 +100,9 @@ class AuctionVecEnv(VecEnv):
         return self._runner.n_games
 
     @property
-    def seat(self) -> int:
-        """The seat exposed."""
-        return self._runner.seat
-
-    @property
-    def reward_mode(self) -> str:
-        """The reward mode."""
-        return self._runner.reward_mode
-
-    @property
-    def history(self) -> int | None:
-        """The history length ``nu`` (``None``: no history)."""
-        return self._runner.history
-
-    @property
     def sync(self) -> str:
         """What one step is: ``"decision"`` (one decision of the seat per game) or ``"step"`` (one engine step)."""
         return self._runner.sync
-
-    @property
-    def action_map(self) -> ActionMap:
-        """The action map (normalised action -> engine action)."""
-        return self._runner.action_map
-
-    @property
-    def game(self) -> AuctionGame:
-        """The underlying engine (``n_games`` games)."""
-        return self._runner.game
-
-    @property
-    def opponents(self) -> OpponentSet:
-        """The opponents of the other seats."""
-        return self._runner.opponents
 
     # ------------------------------------------------------------------ VecEnv API
     def reset(self) -> VecEnvObs:
