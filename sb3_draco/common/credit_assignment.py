@@ -11,20 +11,18 @@ signal and returns credit-weighted payoffs to any stock SB3 algorithm). See ``do
 
 from __future__ import annotations
 
-import inspect
 import math
-import pickle
 import warnings
 from typing import Any, Literal
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common import utils
 from stable_baselines3.common.utils import get_device
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvObs, VecEnvStepReturn, VecEnvWrapper
 from torch import nn
 
+from sb3_draco.common.persistent_wrapper import PersistentVecEnvWrapper
 from sb3_draco.common.sequence_buffer import (
     ActionEncoder,
     RollingWindow,
@@ -457,7 +455,7 @@ class _SignalBuffer:
             self.size = min(self.size + 1, self.capacity)
 
 
-class CreditAssignmentReward(VecEnvWrapper):
+class CreditAssignmentReward(PersistentVecEnvWrapper):
     """
     Returns credit-weighted payoffs to any SB3 algorithm, with an :class:`AttentionCreditAssigner` trained on
     the extrinsic signals ``info[extrinsic_key]`` (default ``"extrinsic_reward"``).
@@ -588,77 +586,19 @@ class CreditAssignmentReward(VecEnvWrapper):
         self.last_loss = math.nan
         self._reset_runtime()
 
+    _runtime_keys = ("window", "_actions")
+
+    def _modules(self) -> list[nn.Module]:
+        modules: list[nn.Module] = [self.assigner]
+        if self.features_extractor is not None:
+            modules.append(self.features_extractor)
+        return modules
+
     def _reset_runtime(self) -> None:
         self.window = RollingWindow(self.num_envs, self.nu, self.entry_dim)
         self._actions: np.ndarray | None = None
         self.old_reward = np.zeros(self.num_envs, dtype=np.float64)
 
-    # --- persistence --------------------------------------------------------------------------------------
-    def __getstate__(self) -> dict[str, Any]:
-        """State for pickling, without ``venv`` nor the per-env windows."""
-        state = self.__dict__.copy()
-        del state["venv"]
-        del state["class_attributes"]
-        for key in ("window", "_actions"):
-            state.pop(key, None)
-        return state
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        """Restore a pickled state; call :meth:`set_venv` before use."""
-        self.__dict__.update(state)
-        self.venv = None  # type: ignore[assignment]
-
-    def set_venv(self, venv: VecEnv) -> None:
-        """
-        Set the VecEnv to wrap after unpickling (windows start empty).
-
-        :param venv: a VecEnv with the same observation and action spaces
-        """
-        if self.venv is not None:
-            raise ValueError("Trying to set venv of an already initialised CreditAssignmentReward wrapper.")
-        utils.check_shape_equal(self.observation_space, venv.observation_space)
-        if venv.action_space != self.action_space:
-            raise ValueError(
-                f"action space mismatch: saved {self.action_space}, new venv {venv.action_space}"
-            )
-        self.venv = venv
-        self.num_envs = venv.num_envs
-        self.class_attributes = dict(inspect.getmembers(self.__class__))
-        self.render_mode = venv.render_mode
-        self._reset_runtime()
-
-    def save(self, save_path: str) -> None:
-        """
-        Pickle the wrapper (assigner, extractor, optimiser, statistics, signal buffer, settings).
-
-        :param save_path: file to write
-        """
-        with open(save_path, "wb") as file_handler:
-            pickle.dump(self, file_handler)
-
-    @staticmethod
-    def load(load_path: str, venv: VecEnv, device: th.device | str | None = None) -> CreditAssignmentReward:
-        """
-        Load a saved wrapper and wrap ``venv`` with it.
-
-        :param load_path: file written by :meth:`save`
-        :param venv: the VecEnv to wrap
-        :param device: move the modules to this device (default: keep)
-        :return: the wrapper
-        """
-        with open(load_path, "rb") as file_handler:
-            wrapper = pickle.load(file_handler)
-        if not isinstance(wrapper, CreditAssignmentReward):
-            raise TypeError(f"{load_path} does not hold a CreditAssignmentReward, got {type(wrapper)}")
-        if device is not None:
-            wrapper.device = get_device(device)
-            wrapper.assigner.to(wrapper.device)
-            if wrapper.features_extractor is not None:
-                wrapper.features_extractor.to(wrapper.device)
-        wrapper.set_venv(venv)
-        return wrapper
-
-    # --- featurisation ------------------------------------------------------------------------------------
     def featurize(self, entries: np.ndarray | th.Tensor) -> th.Tensor:
         """
         Turn stored window entries ``(B, nu, obs_dim + action part)`` into assigner features.

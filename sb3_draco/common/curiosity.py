@@ -14,19 +14,17 @@ reward by ``r_i``, for any stock SB3 algorithm). See ``docs/curiosity-and-credit
 
 from __future__ import annotations
 
-import inspect
-import pickle
 import warnings
 from typing import Any, NamedTuple
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common import utils
 from stable_baselines3.common.utils import get_device
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvObs, VecEnvStepReturn, VecEnvWrapper
 from torch import nn
 
+from sb3_draco.common.persistent_wrapper import PersistentVecEnvWrapper
 from sb3_draco.common.sequence_buffer import (
     ActionEncoder,
     RunningMoments,
@@ -329,7 +327,7 @@ class CuriosityModule(nn.Module):
         }
 
 
-class CuriosityReward(VecEnvWrapper):
+class CuriosityReward(PersistentVecEnvWrapper):
     """
     Replaces the env reward by the DRACO2 intrinsic reward ``r_i = xi * L_f + (1 - xi) * u`` for any SB3
     algorithm (``u`` = the reward of the wrapped env, ``L_f`` scaled as in :class:`CuriosityModule`).
@@ -438,77 +436,16 @@ class CuriosityReward(VecEnvWrapper):
         self.last_train_stats: dict[str, float] = {}
         self._reset_runtime()
 
+    _runtime_keys = ("_last_obs", "_actions")
+
+    def _modules(self) -> list[nn.Module]:
+        return [self.curiosity]
+
     def _reset_runtime(self) -> None:
         self._last_obs: np.ndarray | None = None
         self._actions: np.ndarray | None = None
         self.old_reward = np.zeros(self.num_envs, dtype=np.float64)
 
-    # --- VecNormalize-style persistence -------------------------------------------------------------------
-    def __getstate__(self) -> dict[str, Any]:
-        """State for pickling, without ``venv`` (VecEnvs are in general not picklable) nor per-step data."""
-        state = self.__dict__.copy()
-        del state["venv"]
-        del state["class_attributes"]
-        for key in ("_last_obs", "_actions"):
-            state.pop(key, None)
-        return state
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        """Restore a pickled state; call :meth:`set_venv` before use."""
-        self.__dict__.update(state)
-        self._last_obs = None
-        self._actions = None
-        self.venv = None  # type: ignore[assignment]
-
-    def set_venv(self, venv: VecEnv) -> None:
-        """
-        Set the VecEnv to wrap after unpickling.
-
-        :param venv: a VecEnv with the same observation and action spaces
-        """
-        if self.venv is not None:
-            raise ValueError("Trying to set venv of an already initialised CuriosityReward wrapper.")
-        utils.check_shape_equal(self.observation_space, venv.observation_space)
-        if venv.action_space != self.action_space:
-            raise ValueError(
-                f"action space mismatch: saved {self.action_space}, new venv {venv.action_space}"
-            )
-        self.venv = venv
-        self.num_envs = venv.num_envs
-        self.class_attributes = dict(inspect.getmembers(self.__class__))
-        self.render_mode = venv.render_mode
-        self._reset_runtime()
-
-    def save(self, save_path: str) -> None:
-        """
-        Pickle the wrapper (module, optimiser, statistics, buffer, settings).
-
-        :param save_path: file to write
-        """
-        with open(save_path, "wb") as file_handler:
-            pickle.dump(self, file_handler)
-
-    @staticmethod
-    def load(load_path: str, venv: VecEnv, device: th.device | str | None = None) -> CuriosityReward:
-        """
-        Load a saved wrapper and wrap ``venv`` with it.
-
-        :param load_path: file written by :meth:`save`
-        :param venv: the VecEnv to wrap
-        :param device: move the module to this device (default: keep)
-        :return: the wrapper
-        """
-        with open(load_path, "rb") as file_handler:
-            wrapper = pickle.load(file_handler)
-        if not isinstance(wrapper, CuriosityReward):
-            raise TypeError(f"{load_path} does not hold a CuriosityReward, got {type(wrapper)}")
-        if device is not None:
-            wrapper.device = get_device(device)
-            wrapper.curiosity.to(wrapper.device)
-        wrapper.set_venv(venv)
-        return wrapper
-
-    # --- stepping -----------------------------------------------------------------------------------------
     def get_original_reward(self) -> np.ndarray:
         """:return: the wrapped env's rewards of the most recent step."""
         return self.old_reward.copy()
