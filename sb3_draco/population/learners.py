@@ -7,6 +7,7 @@ overridden by the learner's ``hyperparams``.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import inspect
 from collections.abc import Mapping
@@ -145,7 +146,8 @@ def build_learner(
     :return: the SB3 model
     """
     entry = algorithm_entry(name)
-    hyperparams = dict(hyperparams or {})
+    # SB3 writes into policy_kwargs: a deep copy keeps the spec (and reruns of it) untouched.
+    hyperparams = copy.deepcopy(dict(hyperparams or {}))
     check_hyperparams(name, hyperparams)
-    kwargs = {**entry.defaults, **hyperparams}
+    kwargs = {**copy.deepcopy(dict(entry.defaults)), **hyperparams}
     return entry.cls(entry.policy, env, seed=seed, tensorboard_log=tensorboard_log, verbose=0, **kwargs)

@@ -1,0 +1,226 @@
+"""Tests of lock-step population training: several real learners in the same games."""
+
+from __future__ import annotations
+
+import csv
+import threading
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_draco.envs import AuctionConfig
+from sb3_draco.population import LearnerSpec, PopulationSpec, get_scenario
+from sb3_draco.population.hub import PopulationError
+from sb3_draco.population.runner import PopulationRunner
+from sb3_draco.population.schema import GAME_COLUMNS
+
+SMALL_NET = {"net_arch": [16]}
+DRACO_FAST = {
+    "n_steps": 8,
+    "policy_kwargs": {"net_arch": [16], "features_extractor_kwargs": {"features_dim": 16}},
+}
+
+
+def mixed_spec(n_games: int = 2, game_length: int = 25) -> PopulationSpec:
+    config = AuctionConfig.paper_fp(game_length=game_length)
+    return PopulationSpec(
+        config=config,
+        learners=(
+            LearnerSpec("dra", "draco2-dra", (0, 1), hyperparams={**DRACO_FAST, "nu": 4}),
+            LearnerSpec(
+                "ppo", "ppo", (2,), hyperparams={"n_steps": 8, "batch_size": 16, "policy_kwargs": SMALL_NET}
+            ),
+            LearnerSpec(
+                "sac",
+                "sac",
+                (3,),
+                hyperparams={
+                    "learning_starts": 10,
+                    "batch_size": 16,
+                    "buffer_size": 500,
+                    "policy_kwargs": SMALL_NET,
+                },
+            ),
+            LearnerSpec("bots", "scripted:random", (4, 5)),
+        ),
+        n_games=n_games,
+        history=4,
+        name="mixed-test",
+    )
+
+
+class StepLog(BaseCallback):
+    """Records what the learner's own learn() loop sees at every step (a real SB3 callback)."""
+
+    def __init__(self) -> None:
+        super().__init__(0)
+        self.rewards: list[np.ndarray] = []
+        self.acted: list[list[bool]] = []
+        self.obs_shapes: list[tuple[int, ...]] = []
+
+    def _on_step(self) -> bool:
+        self.rewards.append(np.array(self.locals["rewards"], dtype=np.float64))
+        self.acted.append([bool(i["acted"]) for i in self.locals["infos"]])
+        self.obs_shapes.append(tuple(np.asarray(self.locals["new_obs"]).shape))
+        return True
+
+
+def read_rows(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_mixed_population_lockstep_accounting(tmp_path: Path) -> None:
+    spec = mixed_spec()
+    logs = {name: StepLog() for name in ("dra", "ppo", "sac")}
+    steps = 60
+    runner = PopulationRunner(spec, seed=3, steps=steps, out_dir=tmp_path, progress=False, tensorboard=False)
+    runner.callbacks = {name: [cb] for name, cb in logs.items()}
+    result = runner.run()
+    assert result.steps == steps
+    rows = read_rows(tmp_path / "games.csv")
+    assert list(rows[0]) == list(GAME_COLUMNS)
+    # 60 steps of 25-step games: 2 games per slot ended, 6 bidders, 2 slots.
+    assert len(rows) == 2 * 2 * 6 == result.rows
+    seats_of = {"dra": [0, 1], "ppo": [2], "sac": [3]}
+    for name, log in logs.items():
+        # Exactly one observation per engine step for every seat of every game, none skipped or repeated.
+        assert len(log.rewards) == steps
+        m = len(seats_of[name])
+        assert all(shape[0] == spec.n_games * m for shape in log.obs_shapes)
+        rewards = np.stack(log.rewards).reshape(steps, spec.n_games, m)
+        acted = np.array(log.acted).reshape(steps, spec.n_games, m)
+        for j, seat in enumerate(seats_of[name]):
+            for slot in range(spec.n_games):
+                mine = [r for r in rows if int(r["seat"]) == seat and int(r["slot"]) == slot]
+                # Rewards of the ended games add up to the games' payoffs (float32 rewards)
+                ended = sum(float(r["game_payoff"]) for r in mine)
+                np.testing.assert_allclose(rewards[:50, slot, j].sum(), ended, rtol=1e-4, atol=1e-3)
+                # every decision the seat had was handed to the learner
+                assert acted[:50, slot, j].sum() == sum(int(r["decisions"]) for r in mine)
+    # Money flow: the bidders' payoffs of a game are the welfare column.
+    for slot in range(spec.n_games):
+        for game in (0, 1):
+            mine = [r for r in rows if int(r["slot"]) == slot and int(r["game"]) == game]
+            np.testing.assert_allclose(
+                sum(float(r["game_payoff"]) for r in mine), float(mine[0]["welfare"]), rtol=1e-12
+            )
+    assert (tmp_path / "done.json").is_file()
+    assert {p.name for p in (tmp_path / "models").iterdir()} == {"dra.zip", "ppo.zip", "sac.zip"}
+
+
+def test_seeded_runs_are_identical(tmp_path: Path) -> None:
+    spec = mixed_spec()
+    outs = []
+    for k in range(2):
+        PopulationRunner(
+            spec, seed=7, steps=40, out_dir=tmp_path / str(k), progress=False, tensorboard=False
+        ).run()
+        outs.append(
+            ((tmp_path / str(k) / "games.csv").read_text(), (tmp_path / str(k) / "train.csv").read_text())
+        )
+    assert outs[0] == outs[1]
+    PopulationRunner(
+        spec, seed=8, steps=40, out_dir=tmp_path / "other", progress=False, tensorboard=False
+    ).run()
+    assert (tmp_path / "other" / "games.csv").read_text() != outs[0][0]
+
+
+class Boom(BaseCallback):
+    def __init__(self, at: int) -> None:
+        super().__init__(0)
+        self.at = at
+        self.calls = 0
+
+    def _on_step(self) -> bool:
+        self.calls += 1
+        if self.calls == self.at:
+            raise RuntimeError("deliberate failure inside the learner")
+        return True
+
+
+class StopEarly(BaseCallback):
+    def __init__(self, at: int) -> None:
+        super().__init__(0)
+        self.at = at
+        self.calls = 0
+
+    def _on_step(self) -> bool:
+        self.calls += 1
+        return self.calls < self.at
+
+
+def _run_in_thread(fn: Any, timeout: float = 120.0) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+
+    def target() -> None:
+        try:
+            out["result"] = fn()
+        except BaseException as exc:
+            out["error"] = exc
+
+    t = threading.Thread(target=target, daemon=True)
+    t.start()
+    t.join(timeout)
+    assert not t.is_alive(), "the population run hung"
+    return out
+
+
+def test_a_learner_that_raises_stops_the_run_with_a_clear_error(tmp_path: Path) -> None:
+    runner = PopulationRunner(
+        mixed_spec(), seed=0, steps=200, out_dir=tmp_path, progress=False, tensorboard=False
+    )
+    runner.callbacks = {"ppo": [Boom(at=15)]}
+    out = _run_in_thread(runner.run)
+    err = out.get("error")
+    assert isinstance(err, PopulationError), out
+    assert "learner 'ppo' failed" in str(err) and "deliberate failure" in str(err)
+
+
+def test_a_learner_that_stops_early_is_frozen_and_the_others_go_on(tmp_path: Path) -> None:
+    runner = PopulationRunner(
+        mixed_spec(), seed=0, steps=60, out_dir=tmp_path, progress=False, tensorboard=False
+    )
+    runner.callbacks = {"sac": [StopEarly(at=10)]}
+    out = _run_in_thread(runner.run)
+    assert "error" not in out, out.get("error")
+    assert out["result"].steps == 60
+    assert runner.models["sac"].num_timesteps == 10 * 2
+    assert runner.models["ppo"].num_timesteps == 60 * 2
+
+
+def test_scenarios_build_and_reject_bad_names() -> None:
+    spec = get_scenario("sp-all-cur-fairness", n_games=4)
+    assert spec.config.mechanism == "second_price" and spec.config.extrinsic_signal == "fairness"
+    assert [ls.algo for ls in spec.learners] == ["draco2-cur"] * 6
+    with pytest.raises(ValueError, match="scenario 'fp-hetero' is unknown"):
+        get_scenario("fp-hetero")
+
+
+def test_bad_populations_are_rejected() -> None:
+    config = AuctionConfig.paper_fp()
+    with pytest.raises(ValueError, match=r"seats \[5\] have no owner"):
+        PopulationSpec(config=config, learners=(LearnerSpec("a", "ppo", (0, 1, 2, 3, 4)),))
+    with pytest.raises(ValueError, match="seat 1 is owned by both"):
+        PopulationSpec(
+            config=config,
+            learners=(LearnerSpec("a", "ppo", (0, 1)), LearnerSpec("b", "a2c", (1, 2, 3, 4, 5))),
+        )
+    with pytest.raises(ValueError, match=r"seat 6 is invalid: must be an integer in \[0, 5\]"):
+        PopulationSpec(config=config, learners=(LearnerSpec("a", "ppo", (0, 1, 2, 3, 4, 5, 6)),))
+    bad_algo = PopulationSpec(config=config, learners=(LearnerSpec("a", "ppo2", (0, 1, 2, 3, 4, 5)),))
+    with pytest.raises(ValueError, match="algorithm 'ppo2' is unknown"):
+        PopulationRunner(bad_algo, steps=10)
+    bad_hp = PopulationSpec(
+        config=config, learners=(LearnerSpec("a", "ppo", (0, 1, 2, 3, 4, 5), hyperparams={"nsteps": 3}),)
+    )
+    with pytest.raises(ValueError, match=r"hyperparameter\(s\) \['nsteps'\] are unknown for 'ppo'"):
+        PopulationRunner(bad_hp, steps=10)
+    bad_bot = PopulationSpec(
+        config=config, learners=(LearnerSpec("a", "scripted:nobody", (0, 1, 2, 3, 4, 5)),)
+    )
+    with pytest.raises(ValueError, match="make_bidder: name='nobody' is invalid"):
+        PopulationRunner(bad_bot, steps=10)
