@@ -14,10 +14,11 @@ Layer: this module knows nothing about learners; :mod:`sb3_draco.population` bui
 
 from __future__ import annotations
 
-import copy
 import dataclasses
+import hashlib
 import math
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -29,7 +30,7 @@ from sb3_draco.envs.config import AuctionConfig
 from sb3_draco.envs.game import AuctionGame, StepResult
 from sb3_draco.envs.history import HistoryBuffer, history_space, validate_history
 from sb3_draco.envs.observation import N_FEATURES, feature_bounds
-from sb3_draco.envs.opponents import OpponentSet, PolicyOpponent, make_opponents
+from sb3_draco.envs.opponents import PolicyOpponent, make_opponents
 
 __all__ = ["LockstepGame", "LockstepStep"]
 
@@ -132,6 +133,10 @@ class LockstepGame:
         self._build_fixed(None)
         self._started = False
         self._action_dim = self.action_map.size
+        self._log: Any = None
+        self._steps = 0
+        self._logged_bytes = 0
+        self._freezes: list[tuple[int, list[int]]] = []
 
     # ------------------------------------------------------------------ seats
     @property
@@ -177,6 +182,8 @@ class LockstepGame:
         :param model: an object with SB3's ``predict``
         """
         opp = PolicyOpponent(model, deterministic=True)
+        if self._started:
+            self._freezes.append((self._steps, [int(s) for s in seats]))
         for s in seats:
             self._frozen[int(s)] = opp
         fixed_seed = None if self.seed is None else int(self.seed) + 7919 * (len(self._frozen) + 1)
@@ -208,6 +215,9 @@ class LockstepGame:
             self._hist.reset()
             self._hist.push(self._obs.reshape(-1, N_FEATURES), self._free.reshape(-1))
         self._started = True
+        self._steps = 0
+        self._logged_bytes = 0
+        self._freezes = []
         return self._observation()
 
     def observe(self) -> np.ndarray:
@@ -281,6 +291,9 @@ class LockstepGame:
             deciding = self._free & self._fixed_mask
             self._fixed.fill_actions(self._actions, self._obs, values, deciding, self._windows())
         res = self.game.step(self._actions)
+        self._write_log(a[:, seats])
+        self._logged_bytes += B * len(seats) * k * 8
+        self._steps += 1
         return self._advance(res, acted, clipped_count)
 
     def _advance(self, res: StepResult, acted: np.ndarray, clipped: np.ndarray) -> LockstepStep:
@@ -323,59 +336,100 @@ class LockstepGame:
             engine=res,
         )
 
-    # ------------------------------------------------------------------ checkpoints
-    def get_state(self) -> dict[str, Any]:
+    # ------------------------------------------------------------------ checkpoints (replay log)
+    def start_log(self, path: str | Path) -> None:
         """
-        Everything needed to continue the games exactly (engine with its generator, decision windows, current
-        observations, the scripted players and their generators); frozen models are not included (see
-        :meth:`set_state`). The result is a deep copy, safe to pickle.
-        """
-        if not self._started:
-            raise RuntimeError("LockstepGame: call reset() before get_state()")
-        scripted = (
-            []
-            if self._fixed is None
-            else [opp for opp, _ in self._fixed.groups if not isinstance(opp, PolicyOpponent)]
-        )
-        return copy.deepcopy(
-            {
-                "game": self.game,
-                "hist": self._hist,
-                "obs": self._obs,
-                "free": self._free,
-                "values": self._values,
-                "actions": self._actions,
-                "scripted": scripted,
-                "frozen_seats": sorted(self._frozen),
-                "seed": self.seed,
-            }
-        )
+        Append every step's learner actions to ``path`` (binary float64), so that the games can be rebuilt
+        exactly by :meth:`replay` (the engine, the scripted players and the windows are deterministic given the
+        seed and the actions). Call right after :meth:`reset`.
 
-    def set_state(self, state: Mapping[str, Any]) -> None:
+        :param path: the log file (truncated)
         """
-        Continue from :meth:`get_state`'s result. Freeze the same seats again first (:meth:`freeze`).
+        self.stop_log()
+        self._log = Path(path).open("wb")  # noqa: SIM115 (open for the whole run, closed by stop_log)
 
-        :param state: the saved state
+    def stop_log(self) -> None:
+        """Close the action log."""
+        log = getattr(self, "_log", None)
+        if log is not None and not log.closed:
+            log.close()
+        self._log = None
+
+    def _write_log(self, actions: np.ndarray) -> None:
+        log = self._log
+        if log is not None:
+            log.write(np.ascontiguousarray(actions, dtype=np.float64).tobytes())
+            log.flush()
+
+    @property
+    def steps_done(self) -> int:
+        """Steps made since :meth:`reset`."""
+        return self._steps
+
+    def _fingerprint(self) -> str:
+        digest = hashlib.sha256(np.ascontiguousarray(self._observation()).tobytes())
+        digest.update(np.ascontiguousarray(self.game.state.reserve, dtype=np.float64).tobytes())
+        return digest.hexdigest()
+
+    def checkpoint(self) -> dict[str, Any]:
         """
-        if sorted(self._frozen) != list(state["frozen_seats"]):
+        What :meth:`replay` needs besides the log: seed, steps, when seats were frozen, and a fingerprint of the
+        current observations to verify the replay.
+        """
+        return {
+            "seed": self.seed,
+            "steps": self._steps,
+            "freezes": [(step, list(seats)) for step, seats in self._freezes],
+            "fingerprint": self._fingerprint(),
+            "log_bytes": self._logged_bytes,
+        }
+
+    def replay(
+        self, path: str | Path, state: Mapping[str, Any], models: Mapping[int, Any] | None = None
+    ) -> None:
+        """
+        Rebuild the games of a checkpoint: restart with its seed and play its first ``state["steps"]`` logged
+        steps again (seats frozen at the same steps, with ``models[seat]``); the log is then cut there and
+        continued.
+
+        :param path: the action log written by :meth:`start_log`
+        :param state: :meth:`checkpoint`'s result
+        :param models: seat -> model for the seats frozen during those steps
+        """
+        steps = int(state["steps"])
+        path = Path(path)
+        need = int(state["log_bytes"])
+        if not path.is_file() or path.stat().st_size < need:
             raise ValueError(
-                f"LockstepGame.set_state: the state had frozen seats {state['frozen_seats']} but this game has "
-                f"{sorted(self._frozen)}: freeze the same seats before set_state()"
+                f"LockstepGame.replay: the action log {path} holds fewer than the {steps} logged steps"
             )
-        state = copy.deepcopy(dict(state))
-        self.game = state["game"]
-        self._hist = state["hist"]
-        self._obs, self._free, self._values = state["obs"], state["free"], state["values"]
-        self._actions = state["actions"]
-        self.seed = state["seed"]
-        if self._fixed is not None:
-            old = [opp for opp, _ in self._fixed.groups if not isinstance(opp, PolicyOpponent)]
-            if len(old) != len(state["scripted"]):
-                raise ValueError(
-                    "LockstepGame.set_state: the state's scripted players do not match this game's"
-                )
-            swap = {id(o): new for o, new in zip(old, state["scripted"])}
-            self._fixed = OpponentSet(
-                self._fixed.seats.tolist(), [swap.get(id(o), o) for o in self._fixed.opponents]
+        freezes: dict[int, list[int]] = {}
+        for step, seats in state["freezes"]:
+            freezes.setdefault(int(step), []).extend(int(x) for x in seats)
+        models = dict(models or {})
+        missing = sorted({s for seats in freezes.values() for s in seats} - set(models))
+        if missing:
+            raise ValueError(
+                f"LockstepGame.replay: seats {missing} were frozen in the run: pass their models"
             )
-        self._started = True
+        self.stop_log()
+        self.reset(state["seed"])
+        shape = (self.n_games, len(self.learner_seats), self._action_dim)
+        full = np.zeros((self.n_games, self.n_bidders, self._action_dim))
+        with path.open("rb") as fh:
+            for t in range(steps):
+                for seat in freezes.get(t, []):
+                    self.freeze([seat], models[seat])
+                    shape = (self.n_games, len(self.learner_seats), self._action_dim)
+                raw = fh.read(int(np.prod(shape)) * 8)
+                full[:, self.learner_seats] = np.frombuffer(raw, dtype=np.float64).reshape(shape)
+                self.step(full)
+        got = self._fingerprint()
+        if got != state["fingerprint"] or self._logged_bytes != need:
+            raise RuntimeError(
+                "LockstepGame.replay: the replayed games differ from the checkpoint (observation fingerprint "
+                f"{got} != {state['fingerprint']}): the log or the code changed since the checkpoint"
+            )
+        with path.open("r+b") as fh:
+            fh.truncate(self._logged_bytes)
+        self._log = path.open("ab")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import cloudpickle
-
 import numpy as np
 import pytest
 
@@ -79,23 +78,39 @@ def test_bad_actions_are_reported() -> None:
         LockstepGame(AuctionConfig.paper_fp(), n_games=0)
 
 
-def test_state_round_trip_continues_identically() -> None:
+def test_replay_of_the_action_log_continues_identically(tmp_path) -> None:
+    class Half:
+        def predict(self, obs, state=None, episode_start=None, deterministic=False):
+            return np.full((obs.shape[0], 2), 0.5, dtype=np.float32), None
+
     config = AuctionConfig.paper_sp()
     a = LockstepGame(config, n_games=3, fixed={0: RandomBidder(), 1: "truthful"}, history=2, seed=5)
     a.reset()
+    a.start_log(tmp_path / "actions.bin")
     rng = np.random.default_rng(2)
     k = a.action_space.shape[0]
-    for _ in range(57):
+    for t in range(57):
+        if t == 20:
+            a.freeze([3], Half())
         a.step(rng.uniform(0, 1, size=(3, 6, k)))
-    saved = cloudpickle.loads(cloudpickle.dumps(a.get_state()))
+    saved = cloudpickle.loads(cloudpickle.dumps(a.checkpoint()))
+    for _ in range(9):  # steps after the checkpoint are dropped from the log by the replay
+        a.step(rng.uniform(0, 1, size=(3, 6, k)))
     b = LockstepGame(config, n_games=3, fixed={0: RandomBidder(), 1: "truthful"}, history=2, seed=99)
-    b.reset()
-    b.set_state(saved)
+    with pytest.raises(ValueError, match=r"seats \[3\] were frozen"):
+        b.replay(tmp_path / "actions.bin", saved)
+    b.replay(tmp_path / "actions.bin", saved, models={3: Half()})
+    assert b.steps_done == 57 and b.learner_seats == [2, 4, 5]
+    # a continues from step 66; rebuild a second reference from the log at step 57 the same way
+    c = LockstepGame(config, n_games=3, fixed={0: RandomBidder(), 1: "truthful"}, history=2, seed=1)
+    c.replay(tmp_path / "actions.bin", saved, models={3: Half()})
     for _ in range(80):
         act = rng.uniform(0, 1, size=(3, 6, k))
-        ra, rb = a.step(act), b.step(act)
-        np.testing.assert_array_equal(ra.obs, rb.obs)
-        np.testing.assert_array_equal(ra.payoff, rb.payoff)
+        rb, rc = b.step(act), c.step(act)
+        np.testing.assert_array_equal(rb.obs, rc.obs)
+        np.testing.assert_array_equal(rb.payoff, rc.payoff)
+    with pytest.raises(ValueError, match="fewer than"):
+        LockstepGame(config, n_games=3, seed=0).replay(tmp_path / "missing.bin", saved, models={3: Half()})
 
 
 def test_freeze_hands_seats_to_a_model() -> None:

@@ -224,3 +224,62 @@ def test_bad_populations_are_rejected() -> None:
     )
     with pytest.raises(ValueError, match="make_bidder: name='nobody' is invalid"):
         PopulationRunner(bad_bot, steps=10)
+
+
+RESUME_SCRIPT = """
+import sys
+sys.path.insert(0, {tests!r})
+from test_population import mixed_spec
+from sb3_draco.population.runner import PopulationRunner
+PopulationRunner(mixed_spec(game_length=10), seed=3, steps=100000, out_dir={out!r}, checkpoint_every=10, progress=False,
+                 tensorboard=False).run()
+"""
+
+
+def test_resume_after_kill_9_repeats_no_row_and_loses_none(tmp_path: Path) -> None:
+    import json
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "killed"
+    code = RESUME_SCRIPT.format(tests=str(Path(__file__).parent), out=str(out))
+    proc = subprocess.Popen([sys.executable, "-c", code], env={**os.environ, "OMP_NUM_THREADS": "1"})
+    meta = out / "checkpoint" / "meta.json"
+    deadline = time.time() + 240
+    while time.time() < deadline and proc.poll() is None:
+        if meta.is_file() and json.loads(meta.read_text())["step"] >= 20:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run ended before it could be killed"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    checkpoint_step = json.loads(meta.read_text())["step"]
+    steps = checkpoint_step + 15
+    ref = PopulationRunner(
+        mixed_spec(game_length=10),
+        seed=3,
+        steps=steps,
+        out_dir=tmp_path / "ref",
+        progress=False,
+        tensorboard=False,
+    )
+    ref.run()
+    result = PopulationRunner(
+        mixed_spec(game_length=10),
+        seed=3,
+        steps=steps,
+        out_dir=out,
+        checkpoint_every=10,
+        progress=False,
+        tensorboard=False,
+    ).run(resume=True)
+    assert result.steps == steps
+    ref_rows, rows = read_rows(tmp_path / "ref" / "games.csv"), read_rows(out / "games.csv")
+    keys = [(r["slot"], r["game"], r["seat"]) for r in rows]
+    assert len(keys) == len(set(keys)), "duplicated metric rows after resume"
+    assert keys == [(r["slot"], r["game"], r["seat"]) for r in ref_rows], "missing metric rows after resume"
+    before = [r for r in rows if int(r["step"]) <= checkpoint_step]
+    assert before and before == [r for r in ref_rows if int(r["step"]) <= checkpoint_step]

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -163,6 +163,8 @@ def directional_claim(
     level: float = 0.95,
     n_boot: int = 2000,
     seed: int = 0,
+    a_unfinished: Collection[int] = (),
+    b_unfinished: Collection[int] = (),
 ) -> ClaimResult:
     """
     Judge the claim ``A > B`` from per-seed values (see :data:`VERDICT_RULE`).
@@ -178,9 +180,12 @@ def directional_claim(
     :param level: confidence level
     :param n_boot: bootstrap resamples
     :param seed: bootstrap seed
+    :param a_unfinished: seeds of A that did not finish (flagged in :attr:`ClaimResult.a`)
+    :param b_unfinished: the same for B
     """
     d = difference(a, b, paired=paired, level=level, n_boot=n_boot, seed=seed)
-    agg_a, agg_b = aggregate(a, seed=seed), aggregate(b, seed=seed)
+    agg_a = aggregate(a, incomplete=a_unfinished, level=level, n_boot=n_boot, seed=seed)
+    agg_b = aggregate(b, incomplete=b_unfinished, level=level, n_boot=n_boot, seed=seed)
     kind = "paired" if d.paired else "unpaired"
     lo, hi = d.ci
     span = f"A - B = {format_number(d.mean)}, 95 % CI [{format_number(lo)}, {format_number(hi)}] ({kind}, n={d.n})"
@@ -293,6 +298,8 @@ def claim_c1(hetero_payoff: RunLike | None, claim: str = "C1", game: str = "FP")
             f"DRA payoff in {name}",
             f"CUR payoff in {name}",
             paired=True,
+            a_unfinished=run.incomplete,
+            b_unfinished=run.incomplete,
         ),
         directional_claim(
             f"{claim}b",
@@ -302,6 +309,8 @@ def claim_c1(hetero_payoff: RunLike | None, claim: str = "C1", game: str = "FP")
             f"CUR payoff in {name}",
             f"SHT payoff in {name}",
             paired=True,
+            a_unfinished=run.incomplete,
+            b_unfinished=run.incomplete,
         ),
     ]
     return combine_claims(claim, statement, parts)
@@ -341,6 +350,8 @@ def claim_c2(
         final_per_seed(het, "jain", by="all")["all"],
         f"Jain index in {fair.scenario}",
         f"Jain index in {het.scenario}",
+        a_unfinished=fair.incomplete,
+        b_unfinished=het.incomplete,
     )
     return part
 
@@ -383,6 +394,8 @@ def claim_c3(
                 final_per_seed(pay, metric, by="all")["all"],
                 f"{what} in {fair.scenario}",
                 f"{what} in {pay.scenario}",
+                a_unfinished=fair.incomplete,
+                b_unfinished=pay.incomplete,
             )
         )
     return combine_claims(claim, statement, parts)
@@ -476,7 +489,7 @@ def _agg_cell(a: Aggregate | None) -> str:
 def _per_seed(a: Aggregate | None) -> str:
     if a is None or not a.n_seeds:
         return "none"
-    return ", ".join(f"{s}: {format_number(v)}" for s, v in a.values.items())
+    return ", ".join(f"{s}{'*' if s in a.flagged else ''}: {format_number(v)}" for s, v in a.values.items())
 
 
 def write_claims_markdown(results: Sequence[ClaimResult]) -> str:
@@ -515,7 +528,7 @@ def write_claims_markdown(results: Sequence[ClaimResult]) -> str:
         )
         details.append(f"- {leaf.claim}: A = {{{_per_seed(leaf.a)}}}; B = {{{_per_seed(leaf.b)}}}")
     if details:
-        lines += ["", "Per-seed final figures (seed: value):", "", *details]
+        lines += ["", "Per-seed final figures (seed: value; * unfinished seed):", "", *details]
     lines += ["", f"Verdict rule: {VERDICT_RULE}", ""]
     return "\n".join(lines)
 

@@ -40,7 +40,7 @@ class PopulationError(RuntimeError):
     """A learner of the population failed; the run was stopped."""
 
 
-class PopulationAborted(BaseException):  # noqa: N818 (not an error of the learner that sees it)
+class PopulationAborted(BaseException):
     """Raised inside a learner's ``step_wait`` to unwind its ``learn()`` when the run is stopped."""
 
 
@@ -150,6 +150,10 @@ class LockstepHub:
         callbacks = learn_kwargs.pop("callback", None)
         extra = [] if callbacks is None else list(callbacks) if isinstance(callbacks, list) else [callbacks]
         slot.learn_kwargs = {**learn_kwargs, "callback": [StopAtBudget(self), *extra]}
+
+    def is_learning(self, name: str) -> bool:
+        """The learner ``name`` is registered and its ``learn()`` has not ended."""
+        return any(s.name == name and s.status in ("new", "submitted", "running") for s in self._slots)
 
     # ------------------------------------------------------------------ learner side
     @property

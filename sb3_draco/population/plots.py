@@ -47,6 +47,11 @@ PLOT_DIR = "plots"
 _FIXED_COLORS = {"DRA": "tab:blue", "CUR": "tab:orange", "SHT": "tab:green"}
 _PALETTE = ("tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:gray", "tab:olive", "tab:cyan")
 _STEP_LABEL = "engine step (game end)"
+_METRIC_LABELS = {
+    "game_payoff": "final payoff per game",
+    "jain": "final Jain index",
+    "welfare": "final social welfare per game",
+}
 
 
 def _color(name: str, index: int) -> str:
@@ -210,7 +215,7 @@ def plot_signals(payoff_run: RunData, fairness_run: RunData, path: str | Path) -
     fig, axes = _figure(ncols=2, width=5.0)
     x = np.arange(len(groups), dtype=np.float64)
     styles = (("payoff signal", "tab:orange", "s", -0.12), ("fairness signal", "tab:blue", "o", 0.12))
-    titles = {"game_payoff": "final payoff per game", "jain": "final Jain index"}
+    titles = _METRIC_LABELS
     for ax, metric in zip(axes, metrics):
         for (name, color, marker, dx), table, run in zip(styles, tables, (payoff_run, fairness_run)):
             aggs = [table[g][metric] for g in groups]
@@ -272,7 +277,7 @@ def plot_compare(compare: CompareData, path: str | Path, metric: str = "game_pay
         _points(ax, x + offsets[j + 1], aggs, f"mixed: {pop}", _PALETTE[j % len(_PALETTE)], "o")
     ax.set_xticks(x, list(labels))
     ax.set_xlim(-0.6, len(labels) - 0.4)
-    ax.set_ylabel(f"final {metric}")
+    ax.set_ylabel(_METRIC_LABELS.get(metric, f"final {metric}"))
     ax.set_title(f"{compare.path.name}: homogeneous vs mixed (IQM, 95% CI over seeds)", fontsize=10)
     ax.legend(fontsize=8)
     return _save(fig, path)

@@ -143,7 +143,8 @@ def _final_note() -> str:
         f"Final figures: per seed, the mean over the last {round(FINAL_FRACTION * 100)} % of its games (by the step "
         "at which they ended) of the type's bidders; over seeds, the interquartile mean (IQM) with the 95 % "
         "percentile-bootstrap confidence interval of the IQM in brackets (rliable-style). `(n=k)`: only k seeds "
-        "have a value; n/a: no value (e.g. no curiosity module)."
+        "have a value; n/a: no value (e.g. no curiosity module). The Jain index and the welfare are figures of "
+        "a whole game, the same for every bidder of the game."
     )
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import json
 import math
 from collections.abc import Collection, Mapping, Sequence
@@ -127,36 +128,56 @@ def read_meta(run_dir: str | Path) -> dict[str, Any]:
     return meta
 
 
-def _parse_numbers(path: Path, column: str, raw: list[str], integer: bool) -> np.ndarray:
-    cleaned = [x.strip() or "nan" for x in raw]
+def _parse_numbers(
+    path: Path, column: str, raw: Sequence[str], lines: list[int], integer: bool
+) -> np.ndarray:
+    text = np.array(raw, dtype=str)
+    # empty field = NaN (no bid, no curiosity module ...)
+    blank = np.char.str_len(np.char.strip(text)) == 0 if text.size else np.zeros(0, dtype=bool)
+    if blank.any():
+        text = np.where(blank, "nan", text)
     try:
-        values = np.array(cleaned, dtype=np.float64)
+        values = text.astype(np.float64)
     except ValueError:
-        for i, x in enumerate(cleaned):
+        for i, x in enumerate(text.tolist()):
             try:
                 float(x)
             except ValueError:
                 raise ValueError(
-                    f"{path}, line {i + 2}, column {column!r}: {raw[i]!r} is not a number"
+                    f"{path}, line {lines[i]}, column {column!r}: {raw[i]!r} is not a number"
                 ) from None
         raise
     if integer:
         bad = np.flatnonzero(~np.isfinite(values) | (values != np.round(values)))
         if bad.size:
             i = int(bad[0])
-            raise ValueError(f"{path}, line {i + 2}, column {column!r}: {raw[i]!r} is not an integer")
+            raise ValueError(f"{path}, line {lines[i]}, column {column!r}: {raw[i]!r} is not an integer")
         return values.astype(np.int64)
     return values
 
 
 def _read_table(
-    path: Path, columns: Sequence[str], text: Collection[str], integer: Collection[str]
-) -> dict[str, np.ndarray]:
+    path: Path,
+    columns: Sequence[str],
+    text: Collection[str],
+    integer: Collection[str],
+    warnings: list[str] | None = None,
+) -> tuple[dict[str, np.ndarray], list[int]]:
+    """
+    Parse a CSV table into columns, and the file line of every row (for messages).
+
+    With ``warnings`` (a seed still running) a cut-off last row is dropped and reported.
+    """
+    rows: list[list[str]] = []
+    lines: list[int] = []
     try:
         with path.open(encoding="utf-8", newline="") as fh:
             reader = csv.reader(fh)
             header = next(reader, None)
-            rows = [r for r in reader if r]
+            for r in reader:
+                if r:
+                    rows.append(r)
+                    lines.append(reader.line_num)
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise ValueError(f"{path}: cannot be read as CSV: {exc}") from None
     if header is None:
@@ -167,35 +188,41 @@ def _read_table(
             f"{path}: the header lacks the column(s) {missing}; expected {', '.join(columns)}, "
             f"found {', '.join(header)}"
         )
-    for i, row in enumerate(rows):
+    if warnings is not None and rows and len(rows[-1]) != len(header):
+        # the runner may be appending the last row right now
+        warnings.append(f"{path}, line {lines[-1]}: incomplete last row of an unfinished seed, left out")
+        rows.pop()
+        lines.pop()
+    for row, line in zip(rows, lines):
         if len(row) != len(header):
             raise ValueError(
-                f"{path}, line {i + 2}: {len(row)} fields, but the header has {len(header)} columns"
+                f"{path}, line {line}: {len(row)} fields, but the header has {len(header)} columns"
             )
     index = {c: header.index(c) for c in columns}
+    by_column = list(zip(*rows)) if rows else [() for _ in header]
     table: dict[str, np.ndarray] = {}
     for c in columns:
-        raw = [r[index[c]] for r in rows]
+        raw = by_column[index[c]]
         if c in text:
             table[c] = np.array(raw, dtype=str)
         else:
-            table[c] = _parse_numbers(path, c, raw, integer=c in integer)
-    return table
+            table[c] = _parse_numbers(path, c, raw, lines, integer=c in integer)
+    return table, lines
 
 
-def _check_seed_column(path: Path, table: dict[str, np.ndarray], seed: int) -> None:
+def _check_seed_column(path: Path, table: dict[str, np.ndarray], lines: list[int], seed: int) -> None:
     wrong = np.flatnonzero(table["seed"] != seed)
     if wrong.size:
         i = int(wrong[0])
         raise ValueError(
-            f"{path}, line {i + 2}: column 'seed' is {int(table['seed'][i])}, but the file is in the folder "
+            f"{path}, line {lines[i]}: column 'seed' is {int(table['seed'][i])}, but the file is in the folder "
             f"of seed {seed} ({seed_dir_name(seed)})"
         )
 
 
-def _read_games(path: Path, seed: int) -> dict[str, np.ndarray]:
-    table = _read_table(path, GAME_COLUMNS, _GAME_TEXT, _GAME_INT)
-    _check_seed_column(path, table, seed)
+def _read_games(path: Path, seed: int, warnings: list[str] | None) -> dict[str, np.ndarray]:
+    table, lines = _read_table(path, GAME_COLUMNS, _GAME_TEXT, _GAME_INT, warnings)
+    _check_seed_column(path, table, lines, seed)
     for c in GAME_COLUMNS:
         if c in _GAME_TEXT or c in _GAME_INT:
             continue
@@ -204,14 +231,14 @@ def _read_games(path: Path, seed: int) -> dict[str, np.ndarray]:
         if bad.size:
             i = int(bad[0])
             raise ValueError(
-                f"{path}, line {i + 2}, column {c!r}: {values[i]} is not finite "
+                f"{path}, line {lines[i]}, column {c!r}: {values[i]} is not finite "
                 f"({bad.size} such row(s)); NaN/inf in the recorded games points to a failed run"
             )
     bad = np.flatnonzero(table["step"] < 1)
     if bad.size:
         i = int(bad[0])
         raise ValueError(
-            f"{path}, line {i + 2}, column 'step': {int(table['step'][i])} is invalid: must be >= 1"
+            f"{path}, line {lines[i]}, column 'step': {int(table['step'][i])} is invalid: must be >= 1"
         )
     return table
 
@@ -263,17 +290,17 @@ class RunData:
             return str(pop["name"])
         return self.path.name
 
-    @property
+    @functools.cached_property
     def labels(self) -> tuple[str, ...]:
         """Algorithm types, ordered by their lowest seat."""
         return _ordered_by_seat(self.games, "label")
 
-    @property
+    @functools.cached_property
     def learners(self) -> tuple[str, ...]:
         """Learner names, ordered by their lowest seat."""
         return _ordered_by_seat(self.games, "learner")
 
-    @property
+    @functools.cached_property
     def signals(self) -> tuple[str, ...]:
         """The extrinsic signals found in ``games.csv`` (normally exactly one)."""
         return tuple(sorted(set(self.games["signal"].tolist())))
@@ -330,7 +357,8 @@ def load_run(run_dir: str | Path) -> RunData:
                 )
             missing.append(seed)
             continue
-        table = _read_games(games_path, seed)
+        live = None if done else warnings
+        table = _read_games(games_path, seed, live)
         if not table["seed"].size:
             if done:
                 raise ValueError(
@@ -344,8 +372,8 @@ def load_run(run_dir: str | Path) -> RunData:
             incomplete.append(seed)
         train_path = folder / TRAIN_FILE
         if train_path.is_file():
-            t = _read_table(train_path, TRAIN_COLUMNS, _TRAIN_TEXT, _TRAIN_INT)
-            _check_seed_column(train_path, t, seed)
+            t, t_lines = _read_table(train_path, TRAIN_COLUMNS, _TRAIN_TEXT, _TRAIN_INT, live)
+            _check_seed_column(train_path, t, t_lines, seed)
             inf = np.isinf(t["value"])
             if inf.any():
                 keys = sorted(set(t["key"][inf].tolist()))
@@ -716,8 +744,8 @@ def _binned(
         idx = np.clip(np.searchsorted(edges, steps, side="right") - 1, 0, n_bins - 1)
         centres = (edges[:-1] + edges[1:]) / 2.0
     nb = centres.size
-    seed_index = {s: i for i, s in enumerate(run_seeds)}
-    k = np.array([seed_index[int(s)] for s in seeds], dtype=np.int64)
+    known = np.sort(np.asarray(run_seeds, dtype=np.int64))
+    k = np.searchsorted(known, seeds)  # row of the seed (seed order does not matter for the statistics)
     flat = k * nb + idx
     sums = np.bincount(flat, weights=values, minlength=len(run_seeds) * nb).reshape(len(run_seeds), nb)
     counts = np.bincount(flat, minlength=len(run_seeds) * nb).reshape(len(run_seeds), nb)

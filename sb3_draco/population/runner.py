@@ -29,6 +29,8 @@ from sb3_draco.population.train_log import TrainTable, learner_logger
 __all__ = ["CHECKPOINT_DIR", "PopulationRunner", "SeedResult", "load_frozen"]
 
 CHECKPOINT_DIR = "checkpoint"
+#: Every step's learner actions: a checkpoint rebuilds the games by replaying them (see LockstepGame.replay).
+ACTION_LOG = "actions.bin"
 _STATE_FILE = "state.pkl"
 
 
@@ -133,6 +135,8 @@ class PopulationRunner:
         self.turn_timeout = turn_timeout
         self.models: dict[str, BaseAlgorithm] = {}
         self.callbacks: dict[str, list[BaseCallback]] = dict(callbacks or {})
+        self._frozen_models: dict[int, Any] = {}
+        self._hub: LockstepHub | None = None
         unknown = sorted(set(self.callbacks) - {ls.name for ls in spec.learning})
         if unknown:
             raise ValueError(
@@ -160,7 +164,10 @@ class PopulationRunner:
         for ls in spec.learners:
             if ls.kind == "frozen":
                 name, path = load_frozen(ls.algo)
-                game.freeze(list(ls.seats), algorithm_entry(name).cls.load(path, device="cpu"))
+                model = algorithm_entry(name).cls.load(path, device="cpu")
+                game.freeze(list(ls.seats), model)
+                for s in ls.seats:
+                    self._frozen_models[s] = model
         return game
 
     def _curiosity_stats(self, model: BaseAlgorithm) -> Any:
@@ -186,10 +193,20 @@ class PopulationRunner:
                 model.save_replay_buffer(tmp / f"{ls.name}_replay.pkl")
         state = {
             "step": step,
-            "game": game.get_state(),
+            "game": game.checkpoint(),
             "rows": rows.get_state(),
             "train_rows": table.rows_written,
-            "rng": {"torch": th.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()},
+            # SB3 samples from numpy's legacy global generator (replay buffers), so its state is saved too.
+            "rng": {
+                "torch": th.get_rng_state(),
+                "numpy": np.random.get_state(),  # noqa: NPY002
+                "python": random.getstate(),
+            },
+            "finished": sorted(
+                name
+                for name, m in self.models.items()
+                if self._hub is None or not self._hub.is_learning(name)
+            ),
             "num_timesteps": {ls.name: self.models[ls.name].num_timesteps for ls in learners},
         }
         with (tmp / _STATE_FILE).open("wb") as fh:
@@ -217,7 +234,8 @@ class PopulationRunner:
         """
         Run the seed (or continue it from its checkpoint when ``resume`` and one exists).
 
-        :param resume: continue from ``out_dir/checkpoint`` (metric rows after it are dropped and made again)
+        :param resume: continue from ``out_dir/checkpoint``: the games are rebuilt by replaying the action log up
+            to the checkpoint, metric rows written after it are dropped and made again
         :return: the :class:`SeedResult`
         """
         th.set_num_threads(self.torch_threads)
@@ -232,14 +250,27 @@ class PopulationRunner:
             truncate_csv(self.out_dir / "games.csv", int(state["rows"]["rows"]))
             truncate_csv(self.out_dir / "train.csv", int(state["train_rows"]))
         else:
-            for name in ("games.csv", "train.csv"):
+            for name in ("games.csv", "train.csv", "done.json"):
                 (self.out_dir / name).unlink(missing_ok=True)
         start = 0 if state is None else int(state["step"])
+        finished = set() if state is None else set(state["finished"])
 
         seeds = _child_seeds(self.seed, 1 + len(spec.learners))
         game = self._build_game(seeds[0])
-        if state is not None:
-            game.set_state(state["game"])
+        log_path = self.out_dir / ACTION_LOG
+        learning = list(spec.learning)
+        if state is None or ckpt is None:
+            game.start_log(log_path)
+        else:
+            replay_models = dict(self._frozen_models)
+            for ls in learning:
+                if ls.name in finished:
+                    model = algorithm_entry(ls.algo).cls.load(ckpt / f"{ls.name}.zip", device="cpu")
+                    self.models[ls.name] = model
+                    for seat in ls.seats:
+                        replay_models[seat] = model
+            game.replay(log_path, state["game"], models=replay_models)
+
         tb_root = self.out_dir / "tb" if self.tensorboard else None
         pop_writer = None
         if tb_root is not None:
@@ -248,7 +279,6 @@ class PopulationRunner:
             pop_writer = SummaryWriter(str(tb_root / "population"))
         hub_ref: dict[str, LockstepHub] = {}
         table = TrainTable(self.out_dir / "train.csv", self.seed, lambda: hub_ref["hub"].step_count)
-        learning = list(spec.learning)
         rows = GameRows(
             spec,
             self.seed,
@@ -281,18 +311,18 @@ class PopulationRunner:
             before_step=before_step,
             turn_timeout=self.turn_timeout,
         )
-        hub_ref["hub"] = hub
-        for index, ls in enumerate(learning):
+        hub_ref["hub"] = self._hub = hub
+        for index, ls in enumerate(ls for ls in learning if ls.name not in finished):
             env = hub.add_learner(ls.name, list(ls.seats), ls.reward_mode)
             entry = algorithm_entry(ls.algo)
             tb_dir = None if tb_root is None else tb_root / ls.name
-            if state is not None and ckpt is not None:
+            if ckpt is not None:
                 model = entry.cls.load(ckpt / f"{ls.name}.zip", env=env, device="cpu")
                 replay = ckpt / f"{ls.name}_replay.pkl"
                 if isinstance(model, OffPolicyAlgorithm) and replay.is_file():
                     model.load_replay_buffer(replay)
             else:
-                model = build_learner(ls.algo, env, ls.hyperparams, seed=seeds[1 + index])
+                model = build_learner(ls.algo, env, ls.hyperparams, seed=seeds[1 + spec.learners.index(ls)])
             model.set_logger(learner_logger(table, ls.name, ls.label, tb_dir))
             self.models[ls.name] = model
             if ls.label in ("CUR", "DRA"):
@@ -308,13 +338,14 @@ class PopulationRunner:
         if state is not None:
             rng = state["rng"]
             th.set_rng_state(rng["torch"])
-            np.random.set_state(rng["numpy"])
+            np.random.set_state(rng["numpy"])  # noqa: NPY002
             random.setstate(rng["python"])
 
         t0 = time.perf_counter()
         try:
             end = hub.run() if start < self.steps else start
         finally:
+            game.stop_log()
             if bar is not None:
                 bar.close()
             rows.close()

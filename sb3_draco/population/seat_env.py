@@ -59,6 +59,7 @@ class SeatGroupVecEnv(VecEnv):
         self.render_mode = None
         self._pending: np.ndarray | None = None
         self._result: VecEnvStepReturn | None = None
+        self._action_shape: tuple[int, ...] = tuple(action_space.shape)
         super().__init__(n_games * len(self.seats), observation_space, action_space)
 
     # ------------------------------------------------------------------ hub side
@@ -145,10 +146,10 @@ class SeatGroupVecEnv(VecEnv):
         :param actions: ``(num_envs, action_dim)``
         """
         a = np.asarray(actions, dtype=np.float64)
-        if a.shape != (self.num_envs, *self.action_space.shape):
+        if a.shape != (self.num_envs, *self._action_shape):
             raise ValueError(
                 f"SeatGroupVecEnv ({self.hub.names[self.learner]}): actions of shape {a.shape} are invalid: "
-                f"expected {(self.num_envs, *self.action_space.shape)}"
+                f"expected {(self.num_envs, *self._action_shape)}"
             )
         self._pending = a
 

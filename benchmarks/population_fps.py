@@ -1,0 +1,69 @@
+"""Throughput of lock-step population training: game-steps per second with every seat learning.
+
+Measured side by side in one run, alternating, for each ``--n-games``:
+
+* ``fp-hetero-payoff``: the paper's heterogeneous population (2 SHT, 2 CUR, 2 DRA DRACO2 learners, one per
+  seat), default hyperparameters;
+* ``all-A2C``: the same game with six stock SB3 A2C learners.
+
+A game-step is one step of one of the ``n_games`` parallel games (one engine step advances all of them). Each
+measurement runs ``--steps`` engine steps after the learners were built (model construction not timed; the
+first rollouts, which include torch's warm-up, are). The projection is the time for 1,000,000 game steps.
+For scale: the authors' code takes 1-2 s per step of one game here, about six weeks for 1,000,000 steps
+(``auction-theory-anchors.md`` §3.1). Target of issue 4: >= 1,000 game-steps/s for HETERO on 2 cores.
+
+Run: ``python benchmarks/population_fps.py [--steps 400] [--n-games 16 64] [--repeats 2]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+from pathlib import Path
+
+from sb3_draco.population import get_scenario, homogeneous_population
+from sb3_draco.population.runner import PopulationRunner
+
+
+def measure(kind: str, n_games: int, steps: int, seed: int) -> float:
+    """Game-steps per second of one population run (no TensorBoard, no progress bar)."""
+    base = get_scenario("fp-hetero-payoff", n_games=n_games)
+    spec = base if kind == "hetero" else homogeneous_population(base, "a2c")
+    with tempfile.TemporaryDirectory() as tmp:
+        runner = PopulationRunner(
+            spec, seed=seed, steps=steps, out_dir=Path(tmp), progress=False, tensorboard=False
+        )
+        # result.seconds times the lock-step loop only (not model construction and the final saves).
+        result = runner.run()
+    return result.game_steps_per_second
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=400, help="engine steps per measurement")
+    parser.add_argument("--n-games", type=int, nargs="+", default=[16, 64])
+    parser.add_argument("--repeats", type=int, default=2)
+    args = parser.parse_args()
+    kinds = ("hetero", "all-a2c")
+    results: dict[tuple[str, int], list[float]] = {}
+    for rep in range(args.repeats):
+        for n_games in args.n_games:
+            for kind in kinds:  # alternated, so machine load hits both alike
+                fps = measure(kind, n_games, args.steps, seed=rep)
+                results.setdefault((kind, n_games), []).append(fps)
+                print(f"  repeat {rep}: {kind:8s} n_games={n_games:4d}: {fps:8.0f} game-steps/s", flush=True)
+    print()
+    print("| population | n_games | game-steps/s (median) | vs all-A2C | 1M game-steps | target >= 1000/s |")
+    print("|---|---:|---:|---:|---:|---|")
+    for n_games in args.n_games:
+        a2c = statistics.median(results[("all-a2c", n_games)])
+        for kind in kinds:
+            fps = statistics.median(results[(kind, n_games)])
+            hours = 1e6 / fps / 3600
+            target = ("met" if fps >= 1000 else "not met") if kind == "hetero" else "-"
+            print(f"| {kind} | {n_games} | {fps:.0f} | {fps / a2c:.2f}x | {hours:.2f} h | {target} |")
+
+
+if __name__ == "__main__":
+    main()
