@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 STAMP := $(VENV)/.installed-dev
 
-.PHONY: demo test test-slow lint format typecheck bench install clean
+.PHONY: demo test test-slow lint format typecheck bench reproduce install clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -41,6 +41,10 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/env_step.py
 	$(BIN)/python benchmarks/view_step.py
 	$(BIN)/python benchmarks/train_fps.py
+	$(BIN)/python benchmarks/population_fps.py
+
+reproduce: $(STAMP)
+	$(BIN)/python scripts/reproduce.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache
