@@ -1,13 +1,14 @@
 """Reproduce the paper's claims C1-C4 (``docs/reproduction.md``): train every scenario they need, then evaluate.
 
 Runs, with the same seeds and budget each: fp-hetero-payoff, fp-all-dra-payoff, fp-all-dra-fairness,
-sp-hetero-payoff, sp-all-dra-payoff, sp-all-dra-fairness, and fp-hetero-payoff under ``rules="original"``.
+sp-hetero-payoff, sp-all-dra-payoff, sp-all-dra-fairness, and fp-hetero-payoff under ``rules="original"`` (3 seeds).
 Each scenario is one ``sb3-draco train`` run folder under ``--out``; ``--workers`` of them run at once (one
 process each). Interrupted runs are resumed (checkpoints every 500 steps). At the end the claims are evaluated
 (``sb3_draco.population.claims``) and written to ``OUT/claims.md`` / ``claims.json``, with the
 payoff-vs-fairness comparison plots.
 
-Run: ``python scripts/reproduce.py [--seeds 5] [--steps 1500] [--n-games 16] [--workers 2] [--out runs/reproduction]``.
+Run: ``python scripts/reproduce.py [--seeds 5] [--original-seeds 3] [--steps 1500] [--n-games 16] [--workers 2]
+[--out runs/reproduction]``.
 """
 
 from __future__ import annotations
@@ -32,7 +33,9 @@ SCENARIOS = (
 def _train(name: str, rules: str, args: argparse.Namespace) -> int:
     folder = Path(args.out) / (name if rules == "paper" else f"{name}-original")
     cmd = [sys.executable, "-m", "sb3_draco.cli", "train", "--scenario", name, "--rules", rules]
-    cmd += ["--steps", str(args.steps), "--seeds", str(args.seeds), "--n-games", str(args.n_games)]
+    # The original-rules run only shows how far the two rule sets lie apart: fewer seeds suffice.
+    seeds = args.seeds if rules == "paper" else min(args.seeds, args.original_seeds)
+    cmd += ["--steps", str(args.steps), "--seeds", str(seeds), "--n-games", str(args.n_games)]
     cmd += ["--checkpoint-every", "500", "--quiet", "--no-tensorboard"]
     cmd += ["--resume", str(folder)] if (folder / "run.json").is_file() else ["--out", str(folder)]
     log = folder.with_suffix(".log")
@@ -49,6 +52,7 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--steps", type=int, default=1500)
     parser.add_argument("--n-games", type=int, default=16)
+    parser.add_argument("--original-seeds", type=int, default=3, help="seeds of the rules='original' run")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", default="runs/reproduction")
     args = parser.parse_args()

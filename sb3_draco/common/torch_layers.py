@@ -12,6 +12,9 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 from torch.nn import functional as F
 
+#: Largest batch the extractor evaluates with one im2col matmul (see ``HistoryCNNHighway.forward``).
+_IM2COL_MAX_BATCH = 128
+
 
 class Highway(nn.Module):
     """
@@ -155,6 +158,15 @@ class HistoryCNNHighway(BaseFeaturesExtractor):
         self.convs = nn.ModuleList(
             nn.Conv1d(n_features, n, kernel_size=w) for w, n in zip(self.filter_widths, self.n_filters)
         )
+        self._w_max = max(self.filter_widths)
+        valid = th.zeros(nu, self.n_channels)
+        start = 0
+        for w, n in zip(self.filter_widths, self.n_filters):
+            valid[: nu - w + 1, start : start + n] = 1.0
+            start += n
+        # A buffer (not saved: rebuilt from the sizes) so that it follows the module to its device.
+        self._valid: th.Tensor | None
+        self.register_buffer("_valid", None if bool(valid.all()) else valid, persistent=False)
         self.highways = nn.Sequential(
             *(Highway(self.n_channels, gate_bias=float(highway_gate_bias)) for _ in range(highway_layers))
         )
@@ -166,9 +178,30 @@ class HistoryCNNHighway(BaseFeaturesExtractor):
         :param observations: shape ``(batch, nu, F)``, or ``(batch, F)`` for ``nu = 1``
         :return: features, shape ``(batch, features_dim)``
         """
-        x = observations.reshape(-1, self.nu, self.n_features).transpose(1, 2)  # (batch, F, nu): F channels
-        pooled = [F.relu(conv(x)).amax(dim=-1) for conv in self.convs]
-        features = self.highways(th.cat(pooled, dim=-1))
+        batch = observations.shape[0] if observations.dim() > 1 else 1
+        x = observations.reshape(batch, self.nu, self.n_features)
+        if batch > _IM2COL_MAX_BATCH:
+            xt = x.transpose(1, 2)  # (batch, F, nu): F channels
+            pooled = th.cat([F.relu(conv(xt)).amax(dim=-1) for conv in self.convs], dim=-1)
+            return self.output(self.dropout(self.highways(pooled)))
+        # Small batches (acting): all widths in one matmul over the unfolded windows (im2col), one call instead
+        # of one Conv1d per width, about twice as fast; large batches (training) are faster with Conv1d. The
+        # Conv1d modules hold the parameters either way: their kernels are zero-padded on the right to the widest
+        # width, and the positions where a narrower kernel would overhang the window are masked before the max
+        # pool (ReLU outputs are >= 0, so 0 is neutral). Both paths agree to float rounding.
+        w_max = self._w_max
+        if w_max > 1:
+            x = F.pad(x, (0, 0, 0, w_max - 1))
+        cols = x.unfold(1, w_max, 1).reshape(
+            batch, self.nu, self.n_features * w_max
+        )  # (batch, nu, F * w_max)
+        convs: list[nn.Conv1d] = list(self.convs)  # type: ignore[arg-type]
+        weight = th.cat([F.pad(c.weight, (0, w_max - c.kernel_size[0])) for c in convs], dim=0)
+        bias = th.cat([c.bias for c in convs if c.bias is not None])
+        y = F.relu(F.linear(cols, weight.reshape(self.n_channels, -1), bias))  # (batch, nu, C)
+        if self._valid is not None:
+            y = y * self._valid
+        features = self.highways(y.amax(dim=1))
         return self.output(self.dropout(features))
 
     @staticmethod

@@ -295,6 +295,8 @@ def _write_compare_report(compare: CompareData) -> Path:
         "- populations: "
         + ", ".join(f"`{n}` ({roles[n]}, {len(r.seeds)} seeds)" for n, r in compare.populations.items())
     )
+    if compare.missing:
+        lines.append(f"- **not started yet** (left out): {', '.join(f'`{n}`' for n in compare.missing)}")
     unfinished = [
         f"{n}: {', '.join(map(str, r.incomplete))}" for n, r in compare.populations.items() if r.incomplete
     ]

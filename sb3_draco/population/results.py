@@ -17,6 +17,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import functools
+import io
 import json
 import math
 from collections.abc import Collection, Mapping, Sequence
@@ -68,7 +69,8 @@ METRICS: tuple[str, ...] = (
     "intrinsic_reward",
     "forward_loss",
 )
-#: Metrics that may be taken from ``train.csv`` (key of the same name) when ``games.csv`` has no value.
+#: Metrics that may be taken from ``train.csv`` (key of the same name, bare or ``train/<name>``) when
+#: ``games.csv`` has no value.
 TRAIN_FALLBACK: tuple[str, ...] = ("intrinsic_reward", "forward_loss")
 RUN_KINDS: tuple[str, ...] = ("train", "compare")
 GAMES_FILE = "games.csv"
@@ -129,17 +131,15 @@ def read_meta(run_dir: str | Path) -> dict[str, Any]:
 
 
 def _parse_numbers(
-    path: Path, column: str, raw: Sequence[str], lines: list[int], integer: bool
+    path: Path, column: str, raw: Sequence[str], lines: Sequence[int], integer: bool
 ) -> np.ndarray:
-    text = np.array(raw, dtype=str)
-    # empty field = NaN (no bid, no curiosity module ...)
-    blank = np.char.str_len(np.char.strip(text)) == 0 if text.size else np.zeros(0, dtype=bool)
-    if blank.any():
-        text = np.where(blank, "nan", text)
+    cleaned = raw
+    if "" in raw:  # an empty field is NaN (no bid, no curiosity module ...)
+        cleaned = [x or "nan" for x in raw]
     try:
-        values = text.astype(np.float64)
+        values = np.array(cleaned, dtype=np.float64)
     except ValueError:
-        for i, x in enumerate(text.tolist()):
+        for i, x in enumerate(cleaned):
             try:
                 float(x)
             except ValueError:
@@ -156,30 +156,70 @@ def _parse_numbers(
     return values
 
 
+def _split_csv(
+    path: Path, content: str
+) -> tuple[list[str] | None, list[str] | list[list[str]], list[int], Sequence[int]]:
+    """
+    Header, records, the number of fields of every record and its file line (blank lines skipped).
+
+    Without any quote character the records are the raw lines (split later in one go, see
+    :func:`_columns`); otherwise the rows of the ``csv`` module.
+    """
+    if '"' not in content:
+        body = content.splitlines()
+        if not body:
+            return None, [], [], []
+        header = body[0].split(",")
+        data = body[1:]
+        lines: Sequence[int]
+        if "" in data:
+            kept = [(i, line) for i, line in enumerate(data, start=2) if line]
+            data, lines = [line for _, line in kept], [i for i, _ in kept]
+        else:
+            lines = range(2, len(data) + 2)
+        return header, data, [line.count(",") + 1 for line in data], lines
+    rows: list[list[str]] = []
+    row_lines: list[int] = []
+    try:
+        reader = csv.reader(io.StringIO(content, newline=""))
+        first = next(reader, None)
+        for r in reader:
+            if r:
+                rows.append(r)
+                row_lines.append(reader.line_num)
+    except csv.Error as exc:
+        raise ValueError(f"{path}: cannot be read as CSV: {exc}") from None
+    return first, rows, [len(r) for r in rows], row_lines
+
+
+def _columns(records: list[str] | list[list[str]], width: int) -> list[Sequence[str]]:
+    """The fields of every column (all records have ``width`` fields)."""
+    if not records:
+        return [() for _ in range(width)]
+    if isinstance(records[0], str):
+        # one flat split instead of a list per row: much less work for the allocator and the GC
+        flat = ",".join(records).split(",")
+        return [flat[j::width] for j in range(width)]
+    return list(zip(*records))
+
+
 def _read_table(
     path: Path,
     columns: Sequence[str],
     text: Collection[str],
     integer: Collection[str],
     warnings: list[str] | None = None,
-) -> tuple[dict[str, np.ndarray], list[int]]:
+) -> tuple[dict[str, np.ndarray], Sequence[int]]:
     """
     Parse a CSV table into columns, and the file line of every row (for messages).
 
     With ``warnings`` (a seed still running) a cut-off last row is dropped and reported.
     """
-    rows: list[list[str]] = []
-    lines: list[int] = []
     try:
-        with path.open(encoding="utf-8", newline="") as fh:
-            reader = csv.reader(fh)
-            header = next(reader, None)
-            for r in reader:
-                if r:
-                    rows.append(r)
-                    lines.append(reader.line_num)
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        content = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
         raise ValueError(f"{path}: cannot be read as CSV: {exc}") from None
+    header, records, widths, lines = _split_csv(path, content)
     if header is None:
         raise ValueError(f"{path} is empty: expected a header row with the columns {', '.join(columns)}")
     missing = [c for c in columns if c not in header]
@@ -188,21 +228,18 @@ def _read_table(
             f"{path}: the header lacks the column(s) {missing}; expected {', '.join(columns)}, "
             f"found {', '.join(header)}"
         )
-    if warnings is not None and rows and len(rows[-1]) != len(header):
+    n = len(header)
+    if warnings is not None and widths and widths[-1] != n:
         # the runner may be appending the last row right now
         warnings.append(f"{path}, line {lines[-1]}: incomplete last row of an unfinished seed, left out")
-        rows.pop()
-        lines.pop()
-    for row, line in zip(rows, lines):
-        if len(row) != len(header):
-            raise ValueError(
-                f"{path}, line {line}: {len(row)} fields, but the header has {len(header)} columns"
-            )
-    index = {c: header.index(c) for c in columns}
-    by_column = list(zip(*rows)) if rows else [() for _ in header]
+        records, widths, lines = records[:-1], widths[:-1], lines[:-1]
+    if set(widths) - {n}:
+        i = next(i for i, w in enumerate(widths) if w != n)
+        raise ValueError(f"{path}, line {lines[i]}: {widths[i]} fields, but the header has {n} columns")
+    by_column = _columns(records, n)
     table: dict[str, np.ndarray] = {}
     for c in columns:
-        raw = by_column[index[c]]
+        raw = by_column[header.index(c)]
         if c in text:
             table[c] = np.array(raw, dtype=str)
         else:
@@ -210,7 +247,7 @@ def _read_table(
     return table, lines
 
 
-def _check_seed_column(path: Path, table: dict[str, np.ndarray], lines: list[int], seed: int) -> None:
+def _check_seed_column(path: Path, table: dict[str, np.ndarray], lines: Sequence[int], seed: int) -> None:
     wrong = np.flatnonzero(table["seed"] != seed)
     if wrong.size:
         i = int(wrong[0])
@@ -278,6 +315,15 @@ class RunData:
     incomplete: tuple[int, ...] = ()
     missing: tuple[int, ...] = ()
     warnings: tuple[str, ...] = ()
+    _windows: dict[float, np.ndarray] = dataclasses.field(default_factory=dict, repr=False, compare=False)
+
+    def final_rows(self, fraction: float = FINAL_FRACTION) -> np.ndarray:
+        """The rows of :func:`final_window` of this run's games (computed once per ``fraction``; read-only)."""
+        if fraction not in self._windows:
+            window = final_window(self.games, fraction)
+            window.flags.writeable = False
+            self._windows[fraction] = window
+        return self._windows[fraction]
 
     @property
     def scenario(self) -> str:
@@ -413,16 +459,21 @@ class CompareData:
     :param path: the folder
     :param meta: its ``run.json``
     :param populations: the run folder of every population, by sub-folder name (``run.json`` order)
+    :param missing: populations of ``run.json`` whose run folder does not exist yet (not started)
     """
 
     path: Path
     meta: Mapping[str, Any]
     populations: Mapping[str, RunData]
+    missing: tuple[str, ...] = ()
 
 
 def load_compare(run_dir: str | Path) -> CompareData:
     """
     Load a comparison folder: its ``run.json`` and the run folder of every population it lists.
+
+    Populations are trained one after the other: one whose folder (or its ``run.json``) does not exist yet
+    is listed in :attr:`CompareData.missing`; at least one must exist.
 
     :param run_dir: the folder
     """
@@ -431,12 +482,19 @@ def load_compare(run_dir: str | Path) -> CompareData:
     if meta["kind"] != "compare":
         raise ValueError(f"{run / RUN_FILE}: kind={meta['kind']!r}: not a comparison folder; use load_run")
     pops: dict[str, RunData] = {}
+    missing: list[str] = []
     for name in meta["populations"]:
         sub = run / name
-        if not sub.is_dir():
-            raise ValueError(f"{run / RUN_FILE} lists the population {name!r}, but {sub} does not exist")
+        if not (sub / RUN_FILE).is_file():
+            missing.append(name)
+            continue
         pops[name] = load_run(sub)
-    return CompareData(path=run, meta=meta, populations=pops)
+    if not pops:
+        raise ValueError(
+            f"{run / RUN_FILE} lists the population(s) {', '.join(map(repr, missing))}, but none of their run "
+            f"folders ({run / missing[0]} ...) exists yet"
+        )
+    return CompareData(path=run, meta=meta, populations=pops, missing=tuple(missing))
 
 
 def population_roles(compare: CompareData) -> dict[str, str]:
@@ -498,8 +556,9 @@ def final_per_seed(
     """
     The final figure of ``metric`` for every seed and group: the mean over the group's rows in the final window.
 
-    ``intrinsic_reward`` and ``forward_loss`` fall back on the ``train.csv`` key of the same name (mean over
-    the last ``fraction`` of that key's updates) when ``games.csv`` has no finite value for the group.
+    ``intrinsic_reward`` and ``forward_loss`` fall back on the ``train.csv`` key of the same name (bare or
+    ``train/<name>``; mean over the last ``fraction`` of that key's updates) when ``games.csv`` has no finite
+    value for the group.
 
     :param run: the loaded run
     :param metric: a ``games.csv`` column (see :data:`METRICS`)
@@ -511,7 +570,7 @@ def final_per_seed(
         numeric = [c for c in GAME_COLUMNS if c not in _GAME_TEXT]
         raise ValueError(f"metric={metric!r} is invalid: must be a numeric games.csv column: {numeric}")
     games = run.games
-    window = final_window(games, fraction)
+    window = run.final_rows(fraction)
     values = games[metric].astype(np.float64)
     out: dict[str, dict[int, float]] = {}
     for group in _groups(run, by):
@@ -530,11 +589,16 @@ def final_per_seed(
     return out
 
 
+def _key_rows(train: Mapping[str, np.ndarray], key: str) -> np.ndarray:
+    """Rows of a ``train.csv`` key, logged bare or under SB3's ``train/`` prefix (``train/forward_loss``)."""
+    return np.asarray((train["key"] == key) | (train["key"] == f"train/{key}"))
+
+
 def _final_train_value(
     run: RunData, key: str, by: str, group: str, seed: int, fraction: float
 ) -> float | None:
     t = run.train
-    sel = (t["key"] == key) & (t["seed"] == seed) & _group_mask(run, t, by, group) & np.isfinite(t["value"])
+    sel = _key_rows(t, key) & (t["seed"] == seed) & _group_mask(run, t, by, group) & np.isfinite(t["value"])
     if not sel.any():
         return None
     steps = np.unique(t["step"][sel])
@@ -781,7 +845,8 @@ def curve(
     over seeds with a 95 % percentile-bootstrap CI over seeds.
 
     :param run: the loaded run
-    :param metric: a ``games.csv`` column, or a ``train.csv`` key with ``source="train"``
+    :param metric: a ``games.csv`` column, or a ``train.csv`` key (bare or under ``train/``) with
+        ``source="train"``
     :param group: label / learner name, or ``None``
     :param by: ``"label"`` or ``"learner"`` (what ``group`` names)
     :param n_bins: number of bins
@@ -801,7 +866,7 @@ def curve(
     elif source == "games":
         raise ValueError(f"metric={metric!r} is not a numeric games.csv column")
     t = run.train
-    sel = (t["key"] == metric) & _group_mask(run, t, by, group)
+    sel = _key_rows(t, metric) & _group_mask(run, t, by, group)
     return _binned(t["seed"][sel], t["step"][sel], t["value"][sel], run.seeds, n_bins)
 
 
