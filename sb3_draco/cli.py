@@ -159,9 +159,9 @@ def _command(args: argparse.Namespace) -> int:
         _print_done(out)
     elif args.command == "compare":
         from sb3_draco.population import get_scenario
-        from sb3_draco.population.learners import algorithm_entry
+        from sb3_draco.population.learners import ALIASES, algorithm_entry
 
-        algos = [a.strip() for a in args.algos.split(",") if a.strip()]
+        algos = [ALIASES.get(a.strip(), a.strip()) for a in args.algos.split(",") if a.strip()]
         for a in algos:
             algorithm_entry(a)
         base = get_scenario(args.scenario, n_games=args.n_games, history=args.history, rules=args.rules)

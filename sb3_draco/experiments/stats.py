@@ -35,6 +35,10 @@ def bootstrap_ci(
         return float(v[0]), float(v[0])
     rng = np.random.default_rng(seed)
     samples = v[rng.integers(0, v.size, size=(n_boot, v.size))]
-    stats = samples.mean(axis=1) if stat == "mean" else np.array([iqm(s) for s in samples])
+    if stat == "mean" or v.size < 4:
+        stats = samples.mean(axis=1)
+    else:  # the iqm of every resample at once: sort each row, average its middle slice
+        lo, hi = int(np.floor(0.25 * v.size)), int(np.ceil(0.75 * v.size))
+        stats = np.sort(samples, axis=1)[:, lo:hi].mean(axis=1)
     alpha = (1.0 - level) / 2.0
     return float(np.quantile(stats, alpha)), float(np.quantile(stats, 1.0 - alpha))

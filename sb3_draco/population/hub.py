@@ -66,6 +66,7 @@ class _Slot:
     error: BaseException | None = None
     trace: str = ""
     frozen: bool = False
+    go: threading.Event = dataclasses.field(default_factory=threading.Event)
 
 
 class LockstepHub:
@@ -97,8 +98,9 @@ class LockstepHub:
         self.before_step = before_step
         self.turn_timeout = turn_timeout
         self._slots: list[_Slot] = []
-        self._cv = threading.Condition()
-        self._turn: int | None = None
+        # One event per learner (set: its turn) and one for the hub (set: the turn came back), so that a hand-over
+        # wakes exactly one thread: a shared Condition woke every waiting learner at every hand-over.
+        self._back = threading.Event()
         self._abort = False
         self._obs: np.ndarray | None = None
 
@@ -168,18 +170,16 @@ class LockstepHub:
         return self._obs
 
     def _wait_turn(self, index: int) -> None:
-        with self._cv:
-            while self._turn != index:
-                self._cv.wait()
-            if self._abort:
-                raise PopulationAborted(
-                    f"the population run was stopped while {self._slots[index].name!r} waited"
-                )
+        go = self._slots[index].go
+        go.wait()
+        go.clear()
+        if self._abort:
+            raise PopulationAborted(
+                f"the population run was stopped while {self._slots[index].name!r} waited"
+            )
 
     def _hand_back(self) -> None:
-        with self._cv:
-            self._turn = None
-            self._cv.notify_all()
+        self._back.set()
 
     def submit(self, index: int) -> None:
         """Called by learner ``index``'s ``step_wait``: hand the token back and wait for the next step's result."""
@@ -209,36 +209,28 @@ class LockstepHub:
     def _give(self, index: int) -> None:
         """Let learner ``index`` run until it submits, finishes or fails."""
         slot = self._slots[index]
-        with self._cv:
-            self._turn = index
-            self._cv.notify_all()
-            waited = 0.0
-            while self._turn == index:
-                self._cv.wait(timeout=1.0)
-                waited += 1.0
-                if self._turn != index:
-                    break
-                assert slot.thread is not None
-                if not slot.thread.is_alive():
-                    slot.status = "failed"
-                    slot.error = slot.error or RuntimeError("its thread ended without handing back the turn")
-                    self._turn = None
-                elif self.turn_timeout is not None and waited >= self.turn_timeout:
-                    slot.status = "failed"
-                    slot.error = TimeoutError(f"it held its turn for more than {self.turn_timeout} s")
-                    self._turn = None
+        self._back.clear()
+        slot.go.set()
+        waited = 0.0
+        while not self._back.wait(timeout=1.0):
+            waited += 1.0
+            assert slot.thread is not None
+            if not slot.thread.is_alive():
+                slot.status = "failed"
+                slot.error = slot.error or RuntimeError("its thread ended without handing back the turn")
+                return
+            if self.turn_timeout is not None and waited >= self.turn_timeout:
+                slot.status = "failed"
+                slot.error = TimeoutError(f"it held its turn for more than {self.turn_timeout} s")
+                return
 
     def _stop_all(self) -> None:
         """Unwind every learner thread that is still waiting."""
         self._abort = True
-        for i, slot in enumerate(self._slots):
+        for slot in self._slots:
             if slot.thread is not None and slot.thread.is_alive():
-                with self._cv:
-                    self._turn = i
-                    self._cv.notify_all()
+                slot.go.set()
                 slot.thread.join(timeout=30.0)
-        with self._cv:
-            self._turn = None
 
     def _fail(self, slot: _Slot) -> None:
         self._stop_all()
