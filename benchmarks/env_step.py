@@ -12,18 +12,35 @@ move with the load; the baseline moves with it, so the normalised figure (time /
 calls per step") is the comparable one. Figures are the fastest repeat ("best", the least disturbed) and the
 median; the normalised figure uses the best step time and the best baseline of the same measurement.
 
-Usage: ``python benchmarks/env_step.py [--repeats 9] [--scale 1.0] [--quick]``
+``--compare REF`` also times a reference engine (the engine files of git revision REF, e.g. ``f48b7bb``, or of
+a directory holding ``game.py``, ``mechanisms.py``, ``original_rules.py``, ``observation.py``), interleaved with
+the current one in every repeat, and prints both and the speed-up. ``--instructions`` counts the instructions
+per step of fixed workloads with ``valgrind --tool=callgrind`` (repeatable on a noisy machine; only the steps are
+counted: the workload runs inside ``functools.reduce``, the one function callgrind collects), for the current
+engine and, with ``--compare``, the reference.
+
+Usage: ``python benchmarks/env_step.py [--repeats 9] [--scale 1.0] [--quick] [--compare REF] [--instructions]``
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
+import importlib
 import os
 import platform
+import re
+import shutil
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
+from typing import Any
 
 import numpy as np
 
@@ -32,6 +49,9 @@ from sb3_draco.envs.game import AuctionGame
 
 TARGET_SINGLE_US = 20.0  # us per joint step, one 6-bidder paper game
 TARGET_BATCH_NS = 300.0  # ns per game-step at n_games >= 1024
+ROOT = Path(__file__).resolve().parents[1]
+ENGINE_FILES = ("game.py", "mechanisms.py", "original_rules.py", "observation.py")
+REF_PACKAGE = "engine_ref"
 
 _A, _B, _C = np.random.default_rng(0).random((3, 6))
 
@@ -59,16 +79,25 @@ class Figure:
         return self.best / self.baseline
 
 
-def measure(run: Callable[[], None], units: int, repeats: int) -> Figure:
-    """Time ``run`` (``units`` timed units per call), each repeat interleaved with a baseline measurement."""
-    run()  # warm-up
-    times, baselines = [], []
+def measure_many(runs: Sequence[Callable[[], None]], units: int, repeats: int) -> list[Figure]:
+    """Time each of ``runs`` (``units`` timed units per call); every repeat runs a baseline measurement and then
+    each run once, so that the runs see the same machine load."""
+    for run in runs:
+        run()  # warm-up
+    times: list[list[float]] = [[] for _ in runs]
+    baselines = []
     for _ in range(repeats):
         baselines.append(baseline_call())
-        start = time.perf_counter()
-        run()
-        times.append((time.perf_counter() - start) / units)
-    return Figure(min(times), statistics.median(times), min(baselines))
+        for i, run in enumerate(runs):
+            start = time.perf_counter()
+            run()
+            times[i].append((time.perf_counter() - start) / units)
+    return [Figure(min(t), statistics.median(t), min(baselines)) for t in times]
+
+
+def measure(run: Callable[[], None], units: int, repeats: int) -> Figure:
+    """Time ``run`` (``units`` timed units per call), each repeat interleaved with a baseline measurement."""
+    return measure_many([run], units, repeats)[0]
 
 
 def engine_actions(cfg: AuctionConfig, n_games: int, pool: int, seed: int = 0) -> list[np.ndarray]:
@@ -85,11 +114,41 @@ def engine_actions(cfg: AuctionConfig, n_games: int, pool: int, seed: int = 0) -
     return out
 
 
-def time_engine(
-    cfg: AuctionConfig, n_games: int, steps: int, repeats: int, active_share: float | None = None
-) -> Figure:
-    """Seconds per joint step (all games); with ``active_share``, a random mask with that share is passed."""
-    game = AuctionGame(cfg, n_games=n_games, seed=0)
+def load_reference(ref: str) -> ModuleType:
+    """The ``game`` module of a reference engine: git revision ``ref`` or a directory with the engine files,
+    copied into a temporary package whose intra-engine imports point at the copies."""
+    tmp = Path(tempfile.mkdtemp(prefix="engine_ref_"))
+    pkg = tmp / REF_PACKAGE
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    source = Path(ref)
+    for name in ENGINE_FILES:
+        if source.is_dir():
+            text = (source / name).read_text()
+        else:  # read-only: the file as it was at that revision
+            text = subprocess.run(
+                ["git", "-C", str(ROOT), "show", f"{ref}:envs/{name}"],
+                check=True,
+                capture_output=True,
+                text=True,
+            ).stdout
+        for module in ENGINE_FILES:
+            stem = module[:-3]
+            text = text.replace(f"sb3_draco.envs.{stem} import", f"{REF_PACKAGE}.{stem} import")
+        (pkg / name).write_text(text)
+    sys.path.insert(0, str(tmp))
+    return importlib.import_module(f"{REF_PACKAGE}.game")
+
+
+def engine_run(
+    engine: Any,
+    cfg: AuctionConfig,
+    n_games: int,
+    steps: int,
+    active_share: float | None = None,
+) -> Callable[[], None]:
+    """A closure running ``steps`` engine steps with precomputed random actions (and masks)."""
+    game = engine(cfg, n_games=n_games, seed=0)
     game.reset()
     pool = engine_actions(cfg, n_games, min(steps, 64))
     rng = np.random.default_rng(1)
@@ -102,14 +161,21 @@ def time_engine(
             for a in schedule:
                 step(a)
 
-    else:
-        mask_schedule = [masks[i % len(masks)] for i in range(steps)]
+        return run
+    mask_schedule = [masks[i % len(masks)] for i in range(steps)]
 
-        def run() -> None:
-            for a, m in zip(schedule, mask_schedule):
-                step(a, m)
+    def run_masked() -> None:
+        for a, m in zip(schedule, mask_schedule):
+            step(a, m)
 
-    return measure(run, steps, repeats)
+    return run_masked
+
+
+def time_engine(
+    cfg: AuctionConfig, n_games: int, steps: int, repeats: int, active_share: float | None = None
+) -> Figure:
+    """Seconds per joint step (all games); with ``active_share``, a random mask with that share is passed."""
+    return measure(engine_run(AuctionGame, cfg, n_games, steps, active_share), steps, repeats)
 
 
 def time_bidder_env(steps: int, repeats: int) -> Figure | str:
@@ -133,14 +199,120 @@ def time_bidder_env(steps: int, repeats: int) -> Figure | str:
     return measure(run, steps, repeats)
 
 
+# ------------------------------------------------------------------ instruction counts (callgrind)
+PRESETS: dict[str, Callable[[], AuctionConfig]] = {
+    "paper_fp": AuctionConfig.paper_fp,
+    "paper_sp": AuctionConfig.paper_sp,
+    "textbook_sp": AuctionConfig.textbook_sp,
+    "textbook_fp": AuctionConfig.textbook_fp,
+    "original_fp": AuctionConfig.original_fp,
+}
+INSTRUCTION_CASES = (
+    ("paper_fp", 1, 1000, None),
+    ("textbook_sp", 1, 1000, None),
+    ("paper_sp", 1, 1000, None),
+    ("paper_fp", 64, 200, None),
+    ("paper_fp", 64, 200, 0.7),
+    ("paper_fp", 1024, 40, None),
+    ("textbook_sp", 1024, 40, None),
+    ("paper_fp", 16384, 4, None),
+    ("textbook_sp", 16384, 4, None),
+)
+
+
+def run_workload(spec: str, ref: str | None) -> None:
+    """The fixed workload ``preset:n_games:steps[:active_share]``: 20 warm-up steps, then the counted steps
+    inside ``functools.reduce`` (what ``--toggle-collect=functools_reduce`` collects)."""
+    parts = spec.split(":")
+    preset, n_games, steps = parts[0], int(parts[1]), int(parts[2])
+    share = float(parts[3]) if len(parts) > 3 else None
+    engine = load_reference(ref).AuctionGame if ref else AuctionGame
+    cfg = PRESETS[preset]()
+    pool = engine_actions(cfg, n_games, 64)
+    rng = np.random.default_rng(1)
+    masks = [rng.random(n_games) < share if share is not None else None for _ in pool]
+    game = engine(cfg, n_games=n_games, seed=0)
+    game.reset()
+    for i in range(20):
+        game.step(pool[i % 64], masks[i % 64])
+    step = game.step
+    schedule = [(pool[i % 64], masks[i % 64]) for i in range(steps)]
+
+    def one(acc: int, item: tuple[np.ndarray, np.ndarray | None]) -> int:
+        step(item[0], item[1])
+        return acc
+
+    functools.reduce(one, schedule, 0)
+
+
+def count_instructions(spec: str, ref: str | None) -> float | None:
+    """Instructions per step of the workload ``spec`` under callgrind (None if valgrind is missing/failed)."""
+    valgrind = shutil.which("valgrind")
+    if valgrind is None:
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [
+            valgrind,
+            "--tool=callgrind",
+            "--collect-atstart=no",
+            "--toggle-collect=functools_reduce",
+            f"--callgrind-out-file={tmp}/cg.out",
+            sys.executable,
+            str(Path(__file__).resolve()),
+            "--workload",
+            spec,
+        ]
+        if ref:
+            cmd += ["--compare", ref]
+        proc = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    found = re.search(r"Collected\s*:\s*(\d+)", proc.stderr)
+    if proc.returncode != 0 or found is None:
+        return None
+    return int(found.group(1)) / int(spec.split(":")[2])
+
+
+def print_instructions(ref: str | None) -> None:
+    print()
+    print("Instructions per engine step (valgrind --tool=callgrind, only the steps counted; repeatable):")
+    print()
+    if ref:
+        print(
+            f"| workload (preset:n_games:steps[:active share]) | reference {ref} | current | current / reference |"
+        )
+        print("|---|---:|---:|---:|")
+    else:
+        print("| workload (preset:n_games:steps[:active share]) | current |")
+        print("|---|---:|")
+    for preset, n_games, steps, share in INSTRUCTION_CASES:
+        spec = f"{preset}:{n_games}:{steps}" + ("" if share is None else f":{share}")
+        now = count_instructions(spec, None)
+        if now is None:
+            print(f"| {spec} | n/a (valgrind missing or failed) |")
+            continue
+        if ref:
+            old = count_instructions(spec, ref)
+            ratio = f"{now / old:.2f}" if old else "n/a"
+            print(f"| {spec} | {old or float('nan'):,.0f} | {now:,.0f} | {ratio} |")
+        else:
+            print(f"| {spec} | {now:,.0f} |")
+
+
+# ------------------------------------------------------------------ main
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=(__doc__ or "").split("\n")[0])
     parser.add_argument("--repeats", type=int, default=9, help="timed repeats (best and median reported)")
     parser.add_argument("--scale", type=float, default=1.0, help="multiplier of the number of timed steps")
     parser.add_argument("--quick", action="store_true", help="skip n_games=16384 and the BidderEnv figure")
+    parser.add_argument("--compare", metavar="REF", help="also time the engine of git revision/directory REF")
+    parser.add_argument("--instructions", action="store_true", help="count instructions per step (valgrind)")
+    parser.add_argument("--workload", metavar="SPEC", help=argparse.SUPPRESS)  # internal: the callgrind run
     args = parser.parse_args(argv)
+    if args.workload:
+        run_workload(args.workload, args.compare)
+        return 0
     if args.repeats < 1 or not args.scale > 0:
         parser.error("--repeats must be >= 1 and --scale > 0")
+    reference = load_reference(args.compare).AuctionGame if args.compare else None
 
     def steps_for(n_games: int) -> int:
         return max(10, int(args.scale * min(3000, 400_000 // n_games)))
@@ -149,37 +321,71 @@ def main(argv: list[str] | None = None) -> int:
         f"# env_step benchmark: {platform.processor() or platform.machine()}, python {platform.python_version()}, "
         f"numpy {np.__version__}, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}, "
         f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}"
+        + (f", reference engine {args.compare}" if args.compare else "")
     )
     sizes = (1, 64, 1024) if args.quick else (1, 64, 1024, 16384)
     rows: list[
         tuple[str, str, float, float, float, float]
     ] = []  # name, unit, best, median, baseline ns, norm
+    compared: list[tuple[str, str, Figure, Figure, float]] = []  # name, unit, reference, current, scale
 
-    def add_row(name: str, unit: str, fig: Figure, scale: float) -> None:
+    def timed(
+        name: str, unit: str, cfg: AuctionConfig, n_games: int, scale: float, share: float | None
+    ) -> Figure:
+        steps = steps_for(n_games)
+        runs = [engine_run(AuctionGame, cfg, n_games, steps, share)]
+        if reference is not None:
+            runs.append(engine_run(reference, cfg, n_games, steps, share))
+        figs = measure_many(runs, steps, args.repeats)
+        fig = figs[0]
         rows.append((name, unit, fig.best * scale, fig.median * scale, fig.baseline * 1e9, fig.normalised))
+        if reference is not None:
+            compared.append((name, unit, figs[1], fig, scale))
+        return fig
 
-    single = time_engine(AuctionConfig.paper_fp(), 1, steps_for(1), args.repeats)
-    add_row("AuctionGame.step, paper FP, 6 bidders, n_games=1", "us / joint step", single, 1e6)
+    single = timed(
+        "AuctionGame.step, paper FP, 6 bidders, n_games=1",
+        "us / joint step",
+        AuctionConfig.paper_fp(),
+        1,
+        1e6,
+        None,
+    )
     batch: dict[tuple[str, int], Figure] = {}
     for label, cfg in (("paper FP", AuctionConfig.paper_fp()), ("textbook SP", AuctionConfig.textbook_sp())):
         for n_games in sizes:
-            fig = time_engine(cfg, n_games, steps_for(n_games), args.repeats)
-            batch[(label, n_games)] = fig
-            add_row(f"AuctionGame.step, {label}, n_games={n_games}", "ns / game-step", fig, 1e9 / n_games)
+            batch[(label, n_games)] = timed(
+                f"AuctionGame.step, {label}, n_games={n_games}",
+                "ns / game-step",
+                cfg,
+                n_games,
+                1e9 / n_games,
+                None,
+            )
     for n_games in (64, 1024):
-        fig = time_engine(AuctionConfig.paper_fp(), n_games, steps_for(n_games), args.repeats, 0.7)
-        add_row(
+        timed(
             f"AuctionGame.step(active=70 % mask), paper FP, n_games={n_games}",
             "ns / game-step (all games)",
-            fig,
+            AuctionConfig.paper_fp(),
+            n_games,
             1e9 / n_games,
+            0.7,
         )
     if not args.quick:
         env_fig = time_bidder_env(steps_for(1), args.repeats)
         if isinstance(env_fig, str):
             print(f"BidderEnv.step: {env_fig}")
         else:
-            add_row("BidderEnv.step, paper FP, scripted opponents", "us / step", env_fig, 1e6)
+            rows.append(
+                (
+                    "BidderEnv.step, paper FP, scripted opponents",
+                    "us / step",
+                    env_fig.best * 1e6,
+                    env_fig.median * 1e6,
+                    env_fig.baseline * 1e9,
+                    env_fig.normalised,
+                )
+            )
 
     print()
     print("Best = fastest repeat, median = median repeat; baseline = one np.add(a, b, out=c) on 6 float64")
@@ -191,6 +397,20 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|---|---:|---:|---:|---:|")
     for name, unit, best, median, base_ns, norm in rows:
         print(f"| {name} | {unit} | {best:.3g} | {median:.3g} | {base_ns:.0f} | {norm:.0f} |")
+    if compared:
+        print()
+        print(
+            f"Against the reference engine {args.compare} (timed in the same repeats; speed-up = reference best /"
+        )
+        print("current best, and of the medians):")
+        print()
+        print("| measurement | unit | reference best | current best | speed-up (best) | speed-up (median) |")
+        print("|---|---|---:|---:|---:|---:|")
+        for name, unit, old, new, scale in compared:
+            print(
+                f"| {name} | {unit} | {old.best * scale:.3g} | {new.best * scale:.3g} | "
+                f"{old.best / new.best:.2f} | {old.median / new.median:.2f} |"
+            )
     print()
     print(
         "Targets (absolute times, compared with the best repeat; 'target in calls' = target / baseline of this"
@@ -219,6 +439,8 @@ def main(argv: list[str] | None = None) -> int:
             f"| {name} | {fig.best * scale:.3g} | {fig.median * scale:.3g} | {target:g} | {ratio:.2f} | "
             f"{in_calls:.0f} | {'yes' if ratio <= 1 else 'no'} |"
         )
+    if args.instructions:
+        print_instructions(args.compare)
     return 0
 
 

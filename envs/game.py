@@ -3,19 +3,30 @@
 One commodity per step and game. The engine takes the actions of all seats of all games in semantic units
 (``(n_games, n_bidders, 3)``: alpha, price, duration) and returns a :class:`StepResult`; ``step(actions,
 active=mask)`` advances only the selected games (each game has its own clock). There is no Python loop over
-games: every game advances with the same numpy operations, about 45 calls per step whatever ``n_games``. The
-paper's rules and the textbook mode are implemented here; ``rules="original"`` delegates the resolution to
-:mod:`sb3_draco.envs.original_rules`. See ``docs/architecture.md`` (contract), ``docs/rules.md`` (the rules,
-with formulas) and ``docs/benchmarks.md`` (speed).
+games: every game advances with the same numpy operations, a fixed number of calls per step whatever
+``n_games``. The paper's rules and the textbook mode are implemented here; ``rules="original"`` delegates the
+resolution to :mod:`sb3_draco.envs.original_rules`. See ``docs/architecture.md`` (contract), ``docs/rules.md``
+(the rules, with formulas) and ``docs/benchmarks.md`` (speed).
 
 How the step stays cheap: seat arrays carry a sentinel seat in row 0 that always bids and loses against any real
-bid, so every game has exactly one best row (ties: one count; no winner: the sentinel) and the winner's price,
-duration, index and value come from one product with the one-hot best row. Money (reserve, payoff since the
-last decision, game payoff) is one double-buffered array updated with one call; the old buffer is kept for the
-exact recomputation at a bankruptcy. Work whose mask is empty is skipped with cheap checks (no winner, no
-backoff, a reserve cap that cannot bind). With many games the winner's bookkeeping and bankruptcies go through
-flat indices (one winner per game, few bankrupt seats) instead of products over every seat, which bounds the
-memory traffic. The results are bit for bit those of the straightforward formulation.
+bid, so every game has exactly one best row (ties: one count; no winner: the sentinel). Money (reserve, payoff
+since the last decision, game payoff) is one double-buffered array updated with one call; the old buffer is kept
+for the exact recomputation at a bankruptcy. Work whose mask is empty is skipped with cheap checks (no winner,
+no backoff, a reserve cap that cannot bind). Two vectorised steps share the state and the rare events:
+
+* few games (``n_games < 32``, :meth:`AuctionGame._step_fast`): the cost is the number of numpy calls (about
+  45, most of them on a handful of numbers). Every per-seat array is handled as its ``(n_games, n_bidders)``
+  transpose, so the arrays it creates are the results; the winner's price, duration, index and value come from
+  one batched product with the one-hot best row; the observation is one product of the feature rows of the money
+  buffer (reserve, payoff since the last decision, occupied flags, market memory, steps left are rows of it) with
+  the scales; cheap ufunc forms throughout (the clip ufunc, ``fmin``/``fmax`` where they equal ``minimum``/
+  ``maximum``, 0-d operands instead of Python floats, no module attribute lookups);
+* many games (:meth:`AuctionGame._step_paper`): the memory traffic counts. The winner's bookkeeping, sparse
+  backoffs and bankruptcies go through flat indices (one winner per game, few seats) instead of products over
+  every seat, masks are applied branch-free, and each observation row is written once.
+
+The results are bit for bit those of the straightforward formulation (``tests/test_game_golden.py`` holds the
+trajectories of the engine before this speed work).
 """
 
 from __future__ import annotations
@@ -29,7 +40,13 @@ from typing import Any
 import numpy as np
 
 from sb3_draco.envs.config import AuctionConfig
-from sb3_draco.envs.mechanisms import critical_payment, resolve_scoring, score_into, select_winner
+from sb3_draco.envs.mechanisms import (
+    SCORING_RULES,
+    critical_payment,
+    resolve_scoring,
+    score_into,
+    select_winner,
+)
 from sb3_draco.envs.observation import N_FEATURES, feature_scale
 
 __all__ = ["ACTION_COLUMNS", "AuctionGame", "GameState", "StepResult"]
@@ -45,6 +62,39 @@ _F_LAST_PAYOFF, _F_OCCUPIED, _F_TIME = 8, 9, 10
 _SENTINEL = -float(np.finfo(np.float64).max)
 # Below this many games the winner gather uses a batched matmul, from it on einsum and branch-free masking.
 _SMALL_BATCH = 32
+# The ufuncs behind np.clip and np.count_nonzero, called directly: their Python wrappers cost more than the
+# work on the engine's small arrays. Same results (np.clip is this ufunc; count_nonzero is this function).
+try:
+    from numpy._core.umath import clip as _clip  # type: ignore[attr-defined]
+except ImportError:  # pragma: no cover - other numpy layouts
+
+    def _clip(x: np.ndarray, lo: np.ndarray, hi: np.ndarray, out: np.ndarray) -> np.ndarray:
+        return np.clip(x, lo, hi, out=out)
+
+
+try:
+    from numpy._core.multiarray import count_nonzero as _count  # type: ignore[attr-defined]
+except ImportError:  # pragma: no cover - other numpy layouts
+    _count = np.count_nonzero
+
+# Bound once: module attribute lookups cost a measurable share of a few-games step.
+_add, _subtract, _multiply = np.add, np.subtract, np.multiply
+_fmax, _fmin, _rint, _floor = np.fmax, np.fmin, np.rint, np.floor
+_greater, _greater_equal, _less_equal, _equal = np.greater, np.greater_equal, np.less_equal, np.equal
+_logical_and, _matmul, _putmask, _negative = np.logical_and, np.matmul, np.putmask, np.negative
+_max_reduce, _add_reduce = np.maximum.reduce, np.add.reduce
+
+_new = object.__new__
+
+# Few-games money buffer: rows 0-10 the observed features (reserve and payoff since the last decision are money
+# rows), then the submitted floats (counted with the busy row 9) and the game payoff (money row 2).
+_RAW_SF, _RAW_GAME_PAYOFF = 11, 16
+_RAW_ROWS = 17
+_RAW_ACC = slice(0, 17, 8)  # reserve, since, game payoff
+_RAW_SB = slice(11, 8, -2)  # submitted, busy
+
+# Score functions of the built-in rules (they never return NaN for the engine's finite, clipped inputs).
+_BUILTIN_SCORES = frozenset(SCORING_RULES[name].score for name in ("price", "duration_per_price"))
 
 
 @dataclass(frozen=True)
@@ -250,14 +300,14 @@ class AuctionGame:
             pending, created = self._original.pending_views()
             step_in_game = self._original.counter.copy()
         else:
-            occ = np.maximum(self._release[0, 1:] - clock, 0.0)
-            bo = np.maximum(self._release[1, 1:] - clock, 0.0)
+            occ = np.maximum(self._rel0 - clock, 0.0)
+            bo = np.maximum(self._rel1 - clock, 0.0)
             pending = np.zeros(occ.shape, dtype=bool)
             created = np.full(occ.shape, -1, dtype=np.int64)
             step_in_game = t.copy()
         return GameState(
             reserve=_readonly(self._acc[self._cur, 0].T),
-            free=_readonly(self._free[1:].T),
+            free=_readonly(self._free_bn),
             values=_readonly(self._values.T),
             step_in_game=_readonly(step_in_game),
             occupied_left=_readonly(occ.astype(np.int64).T),
@@ -283,7 +333,7 @@ class AuctionGame:
     def observe(self) -> np.ndarray:
         """Current observations of every seat: a new float32 ``(n_games, n_bidders, N_FEATURES)`` array (a
         transposed view of a feature-major buffer)."""
-        return self._obs.copy().transpose(2, 1, 0)
+        return self._obs_bn.copy(order="K")
 
     def step(self, actions: np.ndarray, active: np.ndarray | None = None) -> StepResult:
         """Advance the games by one step (every game, or the games selected by ``active``).
@@ -307,17 +357,19 @@ class AuctionGame:
             )
         mask = None if active is None else self._load_active(active)
         self._state_cache = None
+        if self._fast:
+            return self._step_fast(a, mask)
         # Copy the read columns, seat-major and clipped, into the action buffer. A dot product with tiny weights
         # is finite iff every entry is (it cannot overflow): one cheap test, the slow path finds the entry.
         view = self._act_read
-        if not math.isfinite(np.dot(a.reshape(-1), self._finite_weights)):
+        if not math.isfinite(np.vdot(a, self._finite_weights)):
             self._load_nonfinite(a, mask)
             np.minimum(view, self._hi, out=view)
-        elif self._small:  # two ufunc calls are cheaper than np.clip's Python layer on small arrays
+        elif self._small:  # maximum then minimum: the clip ufunc's strided loop differs on signed zeros
             np.maximum(a.transpose(2, 1, 0)[: self._n_read], self._lo, out=view)
             np.minimum(view, self._hi, out=view)
-        else:  # one pass over the strided (transposing) read
-            np.clip(a.transpose(2, 1, 0)[: self._n_read], self._lo, self._hi, out=view)
+        else:  # the clip ufunc (np.clip without its Python layer): one pass over the strided (transposing) read
+            _clip(a.transpose(2, 1, 0)[: self._n_read], self._lo, self._hi, view)
         if self._original is not None:
             return self._original.step(self._act, mask)
         return self._step_paper(mask)
@@ -353,12 +405,12 @@ class AuctionGame:
             return None
         return arr.copy()
 
-    def _load_nonfinite(self, a: np.ndarray, mask: np.ndarray | None) -> None:
+    def _load_nonfinite(self, a: np.ndarray, mask: np.ndarray | None, lo: np.ndarray | None = None) -> None:
         """Slow path of the action load: NaN/inf somewhere. An error if a read entry is not finite."""
         k = self._n_read
         view = self._act_read
         np.copyto(view, a.transpose(2, 1, 0)[:k])
-        read = self._free[1:].T if mask is None else self._free[1:].T & mask[:, None]
+        read = self._free_bn if mask is None else self._free_bn & mask[:, None]
         bad = ~np.isfinite(a[..., :k]) & read[..., None]
         if bad.any():
             g, s, c = (int(i) for i in np.argwhere(bad)[0])
@@ -369,7 +421,7 @@ class AuctionGame:
             )
         # Only ignored entries are non-finite: neutralise them so that masked arithmetic stays finite.
         np.copyto(view, 0.0, where=~np.isfinite(view))
-        np.maximum(view, self._lo, out=view)
+        np.maximum(view, self._lo if lo is None else lo, out=view)
 
     # ------------------------------------------------------------------ set-up
     def _setup(self) -> None:
@@ -377,13 +429,14 @@ class AuctionGame:
         B, n = self._n_games, cfg.n_bidders
         self._shape = (n, B)  # internal, seat-major
         self._action_shape = (B, n, 3)
-        self._finite_weights = np.full(B * n * 3, 1e-200)  # |a| <= 1.8e308: the sum stays < 1e110
+        self._finite_weights = np.full((B, n, 3), 1e-200)  # |a| <= 1.8e308: the sum stays < 1e110
         self._forward = cfg.forward
         self._textbook = cfg.textbook
         self._finite_reserve = not cfg.unlimited_reserve
         self._dur_action = cfg.duration_rule == "action" and cfg.rules == "paper"
         self._sp = cfg.mechanism == "second_price"
         self._small = B < _SMALL_BATCH
+        self._fast = self._small and cfg.rules == "paper"  # the few-games step (_step_fast)
         # Action columns read from a free seat (and checked for NaN/inf): the duration only when it is read.
         k = self._n_read = 3 if self._dur_action else 2
         # Seat-major action buffer with a sentinel seat in row 0; rows: alpha, price, duration, seat index and
@@ -398,8 +451,7 @@ class AuctionGame:
         act[3] = np.arange(-1, n, dtype=np.float64)[:, None]
         self._act = act
         self._act_read = act[:k, 1:]
-        self._alpha_x, self._alpha = act[0], act[0, 1:]
-        self._price, self._dur = act[1, 1:], act[2, 1:]
+        self._alpha, self._price, self._dur = act[0, 1:], act[1, 1:], act[2, 1:]
         self._values_row = act[4, 1:] if self._textbook else None
         self._lo = np.array([0.0, cfg.min_price, 1.0])[:k, None, None]
         self._hi = np.array([1.0, cfg.max_price, float(cfg.max_duration)])[:k, None, None]
@@ -409,14 +461,17 @@ class AuctionGame:
         self._wf_seats = self._wf[1:]
         self._q_batched = act[1:].transpose(2, 0, 1)  # (B, rows - 1, n + 1)
         self._wf_batched = self._wf.T[:, :, None]  # (B, n + 1, 1)
+        # The gather's output (few games), reused: rows price, duration, index[, value] of each game's winner.
+        self._w3 = np.zeros((B, rows - 1, 1))
+        self._w_rows = tuple(self._w3[:, r, 0] for r in range(rows - 1))
+        self._w_pd = self._w3[:, 0:2, 0].T  # (2, B): price and duration, the market memory
         self._q_flat = act[1:].reshape(rows - 1, (n + 1) * B)
         self._row_offsets = np.arange(n + 1, dtype=np.float64) * B  # flat index of row r, game b: r * B + b
         self._cols_f = np.arange(B, dtype=np.float64)
         self._nan_if_none = np.zeros(n + 1)  # indexed by the winner: NaN at -1 (no winner), else 0
         self._nan_if_none[-1] = np.nan
         thr = cfg.thresholds
-        self._thr_x = np.zeros((n + 1, B))  # sentinel threshold 0
-        self._thr_x[1:] = thr[:, None]
+        self._thr = np.ascontiguousarray(np.broadcast_to(thr[:, None], (n, B)))
         self._backoff_possible = bool((thr > 0).any())
         mbd = float(cfg.max_backoff_duration)
         # Backoff of k = max(1, ceil(mbd * (thr - alpha) / thr)) steps; the engine computes the k - 1 steps left
@@ -425,12 +480,18 @@ class AuctionGame:
             thr > 0, mbd / np.maximum(thr, 1e-300), 0.0
         )  # 1e-300: no overflow for tiny thresholds
         self._bo_c = np.ascontiguousarray(np.broadcast_to(bo_c[:, None], (n, B)))
-        self._bo_off = 1.0 - mbd
+        self._bo_off = np.array(1.0 - mbd)
+        self._alpha_flat, self._bo_c_flat = self._alpha.reshape(-1), self._bo_c.reshape(-1)
         self._rule = resolve_scoring(cfg.scoring, cfg.forward, cfg.mode, cfg.duration_rule)
         self._score_into = score_into(self._rule, cfg.forward, cfg.min_price)
-        self._score = np.zeros((n + 1, B))
-        self._score[0] = _SENTINEL
-        self._score_seats = self._score[1:]
+        self._score_where = score_into(self._rule, cfg.forward, cfg.min_price, masked=True)
+        # A user rule may return NaN (that game then has no winner); the built-in rules cannot (finite clipped
+        # inputs, prices floored), so only user rules pay for the NaN test of the best scores.
+        self._nan_scores = self._rule.score not in _BUILTIN_SCORES
+        # Scores of the eligible seats (-inf for the others), with the sentinel's score in row 0.
+        self._masked_x = np.full((n + 1, B), -np.inf)
+        self._masked_x[0] = _SENTINEL
+        self._masked_seats = self._masked_x[1:]
         self._reserve_price = cfg.reserve_price
         if cfg.reserve_price is not None:
             self._alone_price = float(cfg.reserve_price)
@@ -445,6 +506,21 @@ class AuctionGame:
         self._cost_win_submit = (
             self._cost_win + self._cost_submit
         )  # winner's payoff on top of the submit cost
+        # 0-d arrays: as ufunc operands they cost less than Python floats (same numbers).
+        self._cd0, self._ci0 = np.array(self._cost_delta), np.array(self._cost_idle)
+        self._cws0, self._bc0 = np.array(self._cost_win_submit), np.array(self._backoff_cost)
+        self._zero0, self._one0 = np.zeros(()), np.ones(())
+        self._penalty0, self._initial0 = np.array(self._penalty), np.array(cfg.initial_reserve)
+        self._alone0 = np.array(self._alone_price)
+        # Second price with the price rule: the payment is max(second, alone) (forward) or min(-second, alone)
+        # (reverse), the same numbers as critical_payment (no NaN; no signed-zero tie unless min_price is -0.0).
+        self._sp_price_rule = (
+            self._sp
+            and self._rule is SCORING_RULES["price"]
+            and math.copysign(1.0, cfg.min_price) > 0
+            and math.copysign(1.0, self._alone_price) > 0
+        )
+        self._s0 = np.zeros(())  # the clock after this step while every game is at the same step
         self._scale = scale = feature_scale(cfg)
         self._scale_08 = np.array([scale[_F_RESERVE], scale[_F_LAST_PAYOFF]])[:, None, None]
         self._scale_game = scale[_F_GAME][:, None]
@@ -461,10 +537,15 @@ class AuctionGame:
         self._c_false_b = _constant((B,), False, bool)
         self._c_nan_b = _constant((B,), np.nan, np.float64)
         self._c_none_b = _constant((B,), -1, np.int64)
-        self._c_zero_x = _constant((n + 1, B), 0.0, np.float64)
+        # The event fields of a step without bankruptcy or game end, already transposed.
+        self._quiet = (
+            self._c_zero.T,
+            self._c_false.T,
+            self._c_nan.T,
+            self._c_false_b,
+            self._c_nan_b,
+        )
         self._tmp = np.empty((n, B))
-        self._tmp_x = np.empty((n + 1, B))
-        self._masked = np.empty((n + 1, B))
         self._obs_shape = (N_FEATURES, n, B)
         # Observation rows that never change: [own cost, n_bidders], the private value in paper mode, the
         # reserve when unlimited (0).
@@ -476,6 +557,31 @@ class AuctionGame:
         self._wt_b = self._wt[:, None, :]
         self._wt_rows = (self._wt[0], self._wt[1], self._wt[2])
         self._uniform_01 = cfg.value_low == 0.0 and cfg.value_high == 1.0
+        # The few-games step's (n_games, n_bidders) views of the persistent seat-major arrays.
+        # alpha is not clipped by the few-games step: a threshold 0 is -inf there (clip(alpha) >= 0 always).
+        thr_f = np.where(self._thr > 0, self._thr, -np.inf)
+        self._max_price0 = np.array(float(cfg.max_price))
+        lo_f = np.array([-np.inf, cfg.min_price, 1.0])[:k, None, None]
+        hi_f = np.empty((k, n, B))
+        hi_f[0], hi_f[1] = np.inf, cfg.max_price
+        if k == 3:
+            hi_f[2] = float(cfg.max_duration)
+        self._fast_bounds = (lo_f, hi_f, hi_f[1])
+        self._zero_price_floor = cfg.min_price == 0.0 and math.copysign(1.0, cfg.min_price) > 0
+        self._negative_zero_floor = cfg.min_price == 0.0 and not self._zero_price_floor
+        self._fast_views = (
+            self._alpha.T,
+            self._price.T,
+            self._dur.T,
+            thr_f.T,
+            self._masked_x.T,
+            self._masked_seats.T,
+            self._wf.T,
+            self._wf_seats.T,
+            self._tmp.T,
+            self._bo_c.T,
+            self._wt[:, :, None],
+        )
 
     def _init_state(self) -> None:
         cfg = self._config
@@ -499,11 +605,27 @@ class AuctionGame:
         # Money per seat, double-buffered (the step writes the other buffer, the old values stay available for
         # the exact recomputation at a bankruptcy): rows reserve, payoff since the seat's previous decision,
         # payoff of the seat's current game.
-        acc = self._acc = np.zeros((2, 3, n, B))
+        if self._fast:
+            # Few games, paper rules: money, the counted floats and the observed features of each parity in one
+            # buffer (features in rows 0-10, unscaled): the observation is one product with the scales.
+            raw = np.zeros((2, _RAW_ROWS, n, B))
+            raw[:, _F_COST] = cfg.carrying_cost
+            raw[:, _F_SEATS] = 1.0
+            acc = self._acc = raw[:, _RAW_ACC]
+            sb: tuple[np.ndarray, np.ndarray] = (raw[0, _RAW_SB], raw[1, _RAW_SB])
+        else:
+            acc = self._acc = np.zeros((2, 3, n, B))
+            sb_one = np.zeros((2, n, B))
+            sb = (sb_one, sb_one)
         acc[:, 0] = cfg.initial_reserve
         self._cur = 0
+        # [submitted, not free] as floats of each parity (the same arrays for many games): one reduction counts
+        # both.
+        self._sb_p = sb
+        self._sf_p, self._busy_p = (sb[0][0], sb[1][0]), (sb[0][1], sb[1][1])
         self._acc_reserve_flat = (acc[0, 0].reshape(-1), acc[1, 0].reshape(-1))
         self._acc_views = (acc[0], acc[1])
+        self._acc_rows = ((acc[0, 0], acc[0, 1], acc[0, 0:2]), (acc[1, 0], acc[1, 1], acc[1, 0:2]))
         self._r_min = float(
             cfg.initial_reserve
         )  # smallest reserve (the price cap cannot bind above max_price)
@@ -514,16 +636,14 @@ class AuctionGame:
         # Release steps (paper rules), in the game's clock: [service end, backoff end]; sentinel row 0.
         self._release = np.zeros((2, n + 1, B))
         self._rel0, self._rel1 = self._release[0, 1:], self._release[1, 1:]
+        self._rel1_flat = self._rel1.reshape(-1)
         self._release_flat = self._release[0].reshape(-1)
         self._counters = np.zeros((2, n, B))  # original rules: [service countdown, unused]
-        self._free = np.ones((n + 1, B), dtype=bool)  # sentinel row 0 always True
-        # [submitted, not free] as floats with the sentinel row 0 (never busy): one reduction counts both.
-        self._sb = np.zeros((2, n + 1, B))
-        self._sb_seats = self._sb[:, 1:]
-        self._sf_x = self._sb[0]
-        self._busy_x, self._busy = self._sb[1], self._sb[1, 1:]
+        self._free_bn = np.ones((B, n), dtype=bool)  # (B, n): the last result's free (never written in place)
         self._game = np.zeros((4, B))  # active_bids, occupied_bidders, last_price, last_duration
         self._game_b = self._game[:, None, :]
+        self._game_col = self._game[:, :, None]  # (4, B, 1): per seat in the few-games layout
+        self._game_counts, self._game_pd = self._game[0:2], self._game[2:4]
         # Clocks: Python ints while every game is at the same step (the fast path), else per-game arrays.
         self._sync = self._original is None
         self._clock_s = 0
@@ -541,6 +661,37 @@ class AuctionGame:
         if self._original is not None:
             self._original.reset()
         self._publish()
+        self._obs_bn = self._obs.transpose(2, 1, 0)
+        if self._fast:
+            self._init_fast(raw)
+
+    def _init_fast(self, raw: np.ndarray) -> None:
+        """Views of the few-games step: every per-seat array as its ``(n_games, n_bidders)`` transpose, so that the
+        arrays it creates are the results without transposing (and stay seat-major in memory)."""
+        lo = 0 if self._finite_reserve else 1  # the unlimited reserve (inf) is not observed: row 0 stays 0
+        obs64 = np.zeros(self._obs_shape)
+        self._obs64_out = obs64.transpose(2, 1, 0)
+        out = self._obs64_out[:, :, lo:]
+        scale_t = np.ascontiguousarray(
+            np.broadcast_to(self._scale[:, None, None], self._obs_shape)
+        ).transpose(2, 1, 0)[:, :, lo:]
+        self._fast_parity = tuple(
+            (
+                raw[p, _RAW_ACC].transpose(0, 2, 1),  # money (3, B, n)
+                raw[p, 0].T,  # reserve
+                raw[p, _F_LAST_PAYOFF].T,  # since
+                raw[p, _F_OCCUPIED].T,  # busy
+                raw[p, _RAW_SF].T,  # submitted
+                raw[p, _RAW_SB].transpose(0, 2, 1),  # [submitted, busy]
+                raw[p, _F_GAME].transpose(0, 2, 1),  # market memory (4, B, n)
+                raw[p, _F_TIME].T,  # steps left
+                raw[p, _F_VALUE].T,  # private values
+                raw[p, 0:N_FEATURES].transpose(2, 1, 0)[:, :, lo:],  # observed features (B, n, F)
+            )
+            for p in (0, 1)
+        )
+        self._fast_obs = (scale_t, out, self._obs64_out)
+        self._fast_state = (self._rel0.T, self._rel1.T, self._pay_acc.T)
 
     def _publish(self) -> None:
         """Write the normalised dynamic features of the current state into the observation buffer."""
@@ -552,7 +703,7 @@ class AuctionGame:
             np.multiply(self._values, scale[_F_VALUE], out=obs[_F_VALUE])
         np.copyto(obs[_F_GAME], np.multiply(self._game, self._scale_game, out=self._g32)[:, None, :])
         np.multiply(acc[1], scale[_F_LAST_PAYOFF], out=obs[_F_LAST_PAYOFF])
-        np.logical_not(self._free[1:], out=obs[_F_OCCUPIED])
+        np.logical_not(self._free_bn.T, out=obs[_F_OCCUPIED])
         # Per game, scaled in float32 first (broadcasting with a cast is slow on large arrays).
         np.copyto(obs[_F_TIME], np.multiply(self._steps_left, self._scale_time, out=self._time32))
 
@@ -563,11 +714,8 @@ class AuctionGame:
         return self._rng.uniform(cfg.value_low, cfg.value_high, self._shape)
 
     def _set_free(self, free: np.ndarray) -> None:
-        """Set the seats' ``free`` mask (rules="original"; the paper step keeps ``busy`` itself)."""
-        free_x = np.empty((free.shape[0] + 1, free.shape[1]), dtype=bool)
-        free_x[0] = True
-        free_x[1:] = free
-        self._free = free_x
+        """Set the seats' ``free`` mask, seat-major (rules="original"; the paper step keeps ``busy`` itself)."""
+        self._free_bn = free.T
 
     # ------------------------------------------------------------------ clocks
     def _clock_arrays(self) -> tuple[np.ndarray, np.ndarray]:
@@ -583,20 +731,289 @@ class AuctionGame:
             self._sync = False
 
     # ------------------------------------------------------------------ paper rules / textbook mode
+    def _step_fast(self, a: np.ndarray, mask: np.ndarray | None) -> StepResult:
+        """One step of rules="paper" (paper and textbook modes) for few games, where the cost is the number of
+        numpy calls: every per-seat array is a ``(n_games, n_bidders)`` view of seat-major memory, so that new
+        arrays are the results without transposing; the winner's values come from one batched product with the
+        one-hot best row; the observation is one product of the feature rows of the money buffer with the scales.
+        The numbers are bit for bit those of the engine's earlier few-games step (tests/test_game_golden.py); they
+        differ from :meth:`_step_paper`'s only in the sign of some zeros, as they always did (an input price -0.0
+        at a price floor +0.0 becomes +0.0 here; an idle seat's payoff -0.0 may become +0.0 here)."""
+        B = self._n_games
+        alpha, price, dur, thr, masked_x, masked, wf, wf_seats, tmp, bo_c, wt_b = self._fast_views
+        rel0, rel1, pay_acc = self._fast_state
+        cur = self._cur
+        acc, _, since, busy, _, _, _, _, _, _ = self._fast_parity[cur]
+        acc_n, reserve_n, _, busy_n, sf_n, sb_n, game_n, time_n, value_n, feat_n = self._fast_parity[1 - cur]
+        # Load the read columns, seat-major, clipped to the documented ranges in one call (see the finite test in
+        # step): price to [min_price, min(max_price, reserve)], duration to [1, max]. These bounds are > 0, so
+        # the clip's numbers are those of maximum then minimum (no signed-zero tie), except that an input -0.0
+        # stays -0.0 where min_price is +0.0: adding +0.0 makes it +0.0, as maximum(-0.0, +0.0) does. alpha is
+        # not clipped: the thresholds are compared as clip(alpha) would be (0 -> -inf), and the backoff length
+        # clips it itself. fmin is minimum here (no NaN; reserves are > 0 at the start of a step).
+        lo, hi, hi_price = self._fast_bounds
+        if self._finite_reserve:
+            _fmin(self._max_price0, self._acc_rows[cur][0], hi_price)
+        view = self._act_read
+        if not math.isfinite(np.vdot(a, self._finite_weights)):
+            self._load_nonfinite(a, mask, lo)
+            np.minimum(view, hi, out=view)
+        elif self._negative_zero_floor:  # min_price = -0.0: maximum's signed-zero ties (returns the bound)
+            np.maximum(a.T[: self._n_read], lo, out=view)
+            np.minimum(view, hi, out=view)
+        else:  # a.T is a.transpose(2, 1, 0), seat-major
+            _clip(a.T if self._n_read == 3 else a.T[: self._n_read], lo, hi, view)
+        if self._zero_price_floor:
+            _add(price, self._zero0, price)
+        if self._dur_action:
+            _rint(dur, dur)
+
+        # Clocks: s_next is the clock after this step (release steps are in its units); s_seat its per-seat form.
+        if mask is None and self._sync:
+            s_next: np.ndarray = self._s0
+            s_next.fill(self._clock_s + 1)
+            s_seat = s_next
+            t_next = self._t_s + 1
+            n_ended = B if t_next >= self._length else 0
+            ended = None
+        else:
+            self._desync()
+            inc: int | np.ndarray = 1 if mask is None else mask
+            s_next = self._clock_a + inc
+            s_seat = s_next[:, None]
+            t_next_a = self._t_a + inc
+            ended = t_next_a >= self._length
+            n_ended = int(_count(ended))
+
+        # Decisions of the free seats of the active games (fresh arrays: the results keep them).
+        free = self._free_bn
+        deciding = free if mask is None else free & mask[:, None]
+        if self._backoff_possible:
+            submit = _greater_equal(alpha, thr)
+            _logical_and(submit, deciding, submit)
+            backoff = _greater(deciding, submit)  # deciding and not submitting
+        else:  # every threshold is 0 <= alpha: every deciding seat submits
+            submit = deciding.copy(order="K") if deciding is free else deciding
+            backoff = self._quiet[1]
+        if self._reserve_price is None:
+            eligible = submit
+        else:
+            r = self._reserve_price
+            eligible = submit & ((price >= r) if self._forward else (price <= r))
+        sf_n[...] = submit
+
+        # Winner: best score among eligible seats (the sentinel, column 0, when none), uniform random tie-break.
+        masked.fill(-np.inf)
+        self._score_where(price, dur, eligible, masked)
+        best = _max_reduce(masked_x, axis=1, keepdims=True)
+        won_x = _equal(masked_x, best)
+        # A tie somewhere, or a NaN best score (no best row: it could hide a tie elsewhere from the count).
+        if _count(won_x) != B or (self._nan_scores and np.isnan(best).any()):
+            won_x = self._break_ties(eligible.T, won_x.T).T
+        n_win = B - int(_count(won_x[:, 0]))
+
+        # Payoff: carrying cost for all, joining + entry for participants, backoff cost, winner's payoff.
+        if mask is None:
+            cost_idle: np.ndarray = self._ci0
+        else:
+            # Inactive games: busy, and book nothing.
+            inactive_f = np.logical_not(mask).astype(np.float64)[:, None]
+            cost_idle = np.where(mask, self._cost_idle, 0.0)[:, None]
+        if self._cost_delta:
+            payoff = _multiply(sf_n, self._cd0)
+            payoff += cost_idle
+        else:
+            payoff = _add(self._quiet[0], cost_idle)
+        if self._backoff_cost and self._backoff_possible:  # x - 0 is x: subtract only where backing off
+            _subtract(payoff, self._bc0, payoff, where=backoff)
+        clearing: np.ndarray = self._c_nan_b
+        if n_win:
+            wf[...] = won_x
+            # Winner's price, duration, index and value: one batched product with the one-hot best row.
+            _matmul(self._q_batched, self._wf_batched, out=self._w3)
+            w = self._w_rows
+            bid_w, d_w = w[0], w[1]
+            winner = w[2].astype(np.int64)
+            wt0, wt1, wt2 = self._wt_rows
+            cws = self._cws0
+            if self._sp:  # the runner-up: the best eligible score but the winner's (the sentinel stays)
+                masked[won_x[:, 1:]] = -np.inf
+                second = _max_reduce(masked, axis=1)
+                if self._sp_price_rule:  # critical_payment of the price rule, in one or two calls
+                    if self._forward:  # where(second == -inf, alone, second), then at least the reserve price
+                        clearing = _fmax(second, self._alone0)
+                    else:  # where(second == -inf, alone, -second), then at most the reserve price
+                        clearing = _fmin(_negative(second), self._alone0)
+                else:
+                    clearing = critical_payment(
+                        self._rule, second, d_w, self._forward, self._alone_price, self._reserve_price
+                    )
+            else:
+                clearing = bid_w
+            if self._textbook:
+                if self._forward:
+                    _subtract(w[3], clearing, wt0)
+                else:
+                    _subtract(clearing, w[3], wt0)
+                wt1[...] = clearing
+                if self._cost_win_submit:  # x - 0 is x: skipped without costs
+                    _subtract(wt0, cws, wt0)
+            elif self._forward:
+                _multiply(clearing, d_w, wt1)
+                _subtract(bid_w, clearing, wt0)
+                _multiply(wt0, d_w, wt0)
+                if self._cost_win_submit:
+                    _subtract(wt0, cws, wt0)
+            else:
+                _multiply(clearing, d_w, wt1)
+                _subtract(wt1, cws, wt0)
+            # The winner of step s is released at s + d + 1 (its old release step is <= s).
+            _add(d_w, s_next, wt2)
+            # Per seat: the winner's payoff term, payment and release step in one product. fmax is maximum here
+            # (release steps are finite and >= +0).
+            spread = _multiply(wf_seats, wt_b)
+            payoff += spread[0]
+            pay_seat = spread[1]
+            pay_acc += pay_seat
+            _fmax(rel0, spread[2], rel0)
+        else:
+            winner = self._c_none_b
+            pay_seat = self._quiet[0]
+
+        # Money: since (reset where the seat decides), reserve, game payoff; the next buffer gets the sums.
+        _multiply(since, busy if mask is None else _fmax(busy, inactive_f), since)
+        _add(acc, payoff, acc_n)
+        any_bankrupt = bool(self._finite_reserve and _count(_less_equal(reserve_n, self._zero0)))
+
+        # Backoff for k steps: released at s + k.
+        if self._backoff_possible and _count(backoff):
+            left = _fmax(alpha, self._zero0, tmp)  # clip(alpha) where backing off (alpha < threshold <= 1)
+            _multiply(left, bo_c, left)
+            left += self._bo_off
+            _floor(left, left)  # -(k - 1)
+            _subtract(s_seat, left, rel1, where=backoff)
+
+        if any_bankrupt or n_ended:
+            refill, bankrupt, game_over, game_payoff, extrinsic, game_end, jain = self._events(
+                payoff.T, self._acc_views[cur], self._acc_views[1 - cur], any_bankrupt, ended, n_ended, True
+            )
+            event_fields = (refill.T, bankrupt.T, game_over.T, game_payoff.T, extrinsic.T, game_end, jain)
+        else:
+            c_zero_t, c_false_t, c_nan_t, c_false_b, c_nan_b = self._quiet
+            event_fields = (c_zero_t, c_false_t, c_false_t, c_nan_t, c_nan_t, c_false_b, c_nan_b)
+
+        # Free at the next step: service and backoff both over.
+        free_n = _less_equal(_fmax(rel0, rel1, tmp), s_seat)
+        self._free_bn = free_n
+        busy_n[...] = free_n
+        _subtract(self._one0, busy_n, busy_n)
+
+        # Market memory of each game (cleared at a game end).
+        game = self._game
+        if n_ended < B:
+            if mask is None:
+                _add_reduce(sb_n, axis=2, out=self._game_counts)  # bids, occupied seats
+            else:  # an inactive game keeps its market memory (its occupied count is unchanged anyway)
+                counts = _add_reduce(sb_n, axis=2)
+                np.copyto(game[0], counts[0], where=mask)
+                game[1] = counts[1]
+            if n_win == B:
+                if clearing is bid_w:
+                    self._game_pd[...] = self._w_pd
+                else:
+                    game[2] = clearing
+                    game[3] = d_w
+            elif n_win:
+                has = winner >= 0
+                np.copyto(game[2], clearing, where=has)
+                np.copyto(game[3], d_w, where=has)
+            if n_ended:
+                assert ended is not None
+                game *= ~ended
+
+        # Clocks advance.
+        if ended is None:
+            self._clock_s += 1
+            self._t_s = 0 if n_ended else t_next
+            time_n.fill(self._length - self._t_s)
+        else:
+            if n_ended:
+                t_next_a *= ~ended
+            self._clock_a = s_next
+            self._t_a = t_next_a
+            self._steps_left = steps_left = self._length - t_next_a.astype(np.float64)
+            time_n[...] = steps_left[:, None]
+            if mask is not None and s_next[0] == s_next[-1]:
+                self._maybe_resync()
+        self._n_steps += 1
+        self._cur = 1 - cur
+
+        # Observation: the features (market memory per seat, steps left, private values) times the scales.
+        game_n[...] = self._game_col
+        values = self._values
+        if self._textbook:
+            nxt = self._draw_values()
+            if mask is not None:  # drawn for every game, kept only for the active ones
+                np.copyto(nxt, values, where=~mask)
+            self._values = nxt
+            assert self._values_row is not None
+            self._values_row[...] = nxt
+            value_n[...] = nxt.T
+        scale_t, obs_out, obs64 = self._fast_obs
+        _multiply(feat_n, scale_t, obs_out)
+        self._obs_bn = obs = obs64.astype(np.float32)
+        price_out = self._c_nan.copy().T  # NaN where not submitted
+        _putmask(price_out, submit, price)
+
+        if n_win == B:  # a copy of the reused winner gather, or the fresh SP payment
+            clearing_out = clearing.copy() if clearing is bid_w else clearing
+        elif n_win:
+            clearing_out = clearing + self._nan_if_none[winner]
+        else:
+            clearing_out = self._c_nan_b
+        refill_t, bankrupt_t, game_over_t, game_payoff_t, extrinsic_t, game_end, jain = event_fields
+        result = _new(StepResult)  # as StepResult._build, inlined
+        result.__dict__.update(
+            {
+                "obs": obs,
+                "payoff": payoff,
+                "refill": refill_t,
+                "free": free_n,
+                "participated": submit,
+                "won": won_x[:, 1:],
+                "backed_off": backoff,
+                "price": price_out,
+                "payment": pay_seat,
+                "bankrupt": bankrupt_t,
+                "game_over": game_over_t,
+                "game_payoff": game_payoff_t,
+                "extrinsic": extrinsic_t,
+                "game_end": game_end,
+                "jain": jain,
+                "clearing_price": clearing_out,
+                "winner": winner,
+                "values": self._quiet[2] if values is self._c_nan else values.T,
+            }
+        )
+        return result
+
     def _step_paper(self, mask: np.ndarray | None) -> StepResult:
+        """One step of rules="paper" (paper and textbook modes), many games (see :meth:`_step_fast` for few)."""
         n, B = self._shape
         alpha, price, dur = self._alpha, self._price, self._dur
         cur = self._cur
         acc, acc_next = self._acc_views[cur], self._acc_views[1 - cur]
-        # act is clipped to the documented ranges: alpha [0, 1], price [min, max], duration [1, max].
-        if self._finite_reserve and self._r_min < self._max_price:  # the cap cannot bind otherwise
-            np.minimum(price, acc[0], out=price)
+        # act is clipped to the documented ranges: alpha [0, 1], price [min, max], duration [1, max]. fmin is
+        # minimum here (no NaN; reserves are > 0 at the start of a step, so no signed-zero tie) and much cheaper.
+        if self._finite_reserve and self._r_min < self._max_price:  # cannot bind otherwise
+            np.fmin(price, acc[0], price)
         if self._dur_action:
             np.rint(dur, dur)
 
         # Clocks: s_next is the clock after this step (release steps are in its units), per game if needed.
         if mask is None and self._sync:
-            s_next: float | np.ndarray = float(self._clock_s + 1)
+            s_next: np.ndarray = self._s0
+            s_next.fill(self._clock_s + 1)
             t_next = self._t_s + 1
             n_ended = B if t_next >= self._length else 0
             ended = None
@@ -606,85 +1023,78 @@ class AuctionGame:
             s_next = self._clock_a + inc
             t_next_a = self._t_a + inc
             ended = t_next_a >= self._length
-            n_ended = int(np.count_nonzero(ended))
+            n_ended = int(_count(ended))
 
-        # Decisions: the free seats of the active games. Seat arrays carry the sentinel in row 0.
-        free = self._free
-        if mask is None:
-            deciding = free
-        else:
-            deciding = free & mask
-            deciding[0] = True
-        # Fresh (the results keep views): submitted, [backed off,] free at the next step.
+        # Decisions of the free seats of the active games; every array is fresh (the results keep them).
+        free = self._free_bn.T
+        deciding = free if mask is None else free & mask
         if self._backoff_possible:
-            submit_x, backoff_x, free_x = np.empty((3, n + 1, B), dtype=bool)
-            np.greater_equal(self._alpha_x, self._thr_x, submit_x)
-            np.logical_and(submit_x, deciding, submit_x)
-            np.greater(deciding, submit_x, backoff_x)  # deciding and not submitting
-            backoff = backoff_x[1:]
-        else:
-            submit_x, free_x = np.empty((2, n + 1, B), dtype=bool)
-            np.greater_equal(self._alpha_x, self._thr_x, submit_x)
-            np.logical_and(submit_x, deciding, submit_x)
-            backoff_x = backoff = self._c_false
+            submit = np.greater_equal(alpha, self._thr)
+            np.logical_and(submit, deciding, submit)
+            backoff = np.greater(deciding, submit)  # deciding and not submitting
+        else:  # every threshold is 0 <= alpha: every deciding seat submits
+            submit = deciding.copy() if deciding is free else deciding
+            backoff = self._c_false
         if self._reserve_price is None:
-            eligible_x = submit_x
+            eligible = submit
         else:
             r = self._reserve_price
-            eligible_x = submit_x & ((self._act[1] >= r) if self._forward else (self._act[1] <= r))
-            eligible_x[0] = True
+            eligible = submit & ((price >= r) if self._forward else (price <= r))
+        sf = self._sf_p[0]  # submit as floats (with busy below: one reduction counts both)
+        sf[...] = submit
 
-        # Winner: best score among eligible seats (the sentinel when none), uniform random tie-break.
-        self._score_into(price, dur, self._score_seats)
-        sf_x = self._sf_x  # submit as floats (with the busy floats below: one reduction counts both)
-        np.copyto(sf_x, submit_x)
-        if self._small:
-            masked = np.where(eligible_x, self._score, -np.inf)
-        else:  # branch-free (np.where is slow on large random masks): min(score, +inf or -inf)
-            cap = np.subtract(sf_x if eligible_x is submit_x else eligible_x, 0.5, out=self._tmp_x)
-            cap *= np.inf  # +-0.5 * inf: never 0 * inf
-            masked = np.minimum(self._score, cap, out=self._masked)
-        best = np.maximum.reduce(masked, axis=0)
-        won_x = np.equal(masked, best)
-        if np.count_nonzero(won_x) != B:  # a tie (or a NaN score) somewhere
-            won_x = self._break_ties(eligible_x[1:], won_x)
-        n_win = B - int(np.count_nonzero(won_x[0]))
+        # Winner: best score among eligible seats (the sentinel, row 0, when none), uniform random tie-break.
+        masked_x, masked = self._masked_x, self._masked_seats
+        # Branch-free (masked writes are slow on large random masks): min(score, +inf or -inf).
+        self._score_into(price, dur, masked)
+        cap = np.subtract(sf if eligible is submit else eligible, 0.5, out=self._tmp)
+        cap *= np.inf  # +-0.5 * inf: never 0 * inf
+        # fmin is minimum for the built-in rules' finite scores; a user rule's NaN must propagate.
+        (np.minimum if self._nan_scores else np.fmin)(masked, cap, out=masked)
+        best = np.maximum.reduce(masked_x, axis=0)
+        won_x = np.equal(masked_x, best)
+        # A tie somewhere, or a NaN best score (no best row: it could hide a tie elsewhere from the count).
+        if _count(won_x) != B or (self._nan_scores and np.isnan(best).any()):
+            won_x = self._break_ties(eligible, won_x)
+        n_win = B - int(_count(won_x[0]))
 
-        # Payoff: carrying cost for all, joining + entry for participants, backoff cost, winner's payoff.
+        # Payoff: carrying cost for all, joining + entry for participants, backoff cost, winner's payoff (with the
+        # trash row 0 of the winner scatter).
         if mask is None:
-            cost_idle: float | np.ndarray = self._cost_idle
+            cost_idle: np.ndarray = self._ci0
         else:
             inactive_f = np.logical_not(mask).astype(np.float64)  # inactive games: busy, and book nothing
             cost_idle = np.where(mask, self._cost_idle, 0.0)
-        if self._cost_delta:
-            payoff_x = np.multiply(sf_x, self._cost_delta)
-            payoff_x += cost_idle
-        else:
-            payoff_x = np.add(self._c_zero_x, cost_idle)
-        if self._backoff_cost and self._backoff_possible:
-            payoff_x -= backoff_x * self._backoff_cost
+        payoff_x = np.empty((n + 1, B))
+        payoff_x[0] = 0.0
         payoff = payoff_x[1:]
+        if self._cost_delta:
+            np.multiply(sf, self._cd0, payoff)
+        else:
+            np.add(self._c_zero, cost_idle, payoff)
+        if self._cost_delta:
+            payoff += cost_idle
+        if self._backoff_cost and self._backoff_possible:  # x - 0 is x: subtract only where backing off
+            np.subtract(payoff, self._bc0, payoff, where=backoff)
         clearing: np.ndarray = self._c_nan_b
         if n_win:
             wf = self._wf
-            np.copyto(wf, won_x)
-            fw: np.ndarray | None = None
-            if self._small:  # winner's price, duration, index and value: one batched product
-                w = np.matmul(self._q_batched, self._wf_batched)[:, :, 0].T
-            else:  # through the flat index of the best row (row 0, the sentinel, where nobody wins)
-                fw_f = np.matmul(self._row_offsets, wf)
-                fw_f += self._cols_f
-                fw = fw_f.astype(np.intp)
-                w = self._q_flat.take(fw, axis=1)
+            wf[...] = won_x
+            # Winner's price, duration, index and value through the flat index of the best row (row 0, the
+            # sentinel, where nobody wins).
+            fw_f = np.matmul(self._row_offsets, wf)
+            fw_f += self._cols_f
+            fw = fw_f.astype(np.intp)
+            w = self._q_flat.take(fw, axis=1)
             bid_w, d_w = w[0], w[1]
             winner = w[2].astype(np.int64)
             wt0, wt1, wt2 = self._wt_rows
-            cws = self._cost_win_submit
-            if self._sp:
-                np.copyto(masked, -np.inf, where=won_x)
+            cws = self._cws0
+            if self._sp:  # the runner-up: the best eligible score but the winner's (the sentinel stays)
+                np.copyto(masked, -np.inf, where=won_x[1:])
                 clearing = critical_payment(
                     self._rule,
-                    np.maximum.reduce(masked[1:], axis=0),
+                    np.maximum.reduce(masked, axis=0),
                     d_w,
                     self._forward,
                     self._alone_price,
@@ -698,41 +1108,37 @@ class AuctionGame:
                 else:
                     np.subtract(clearing, w[3], wt0)
                 np.copyto(wt1, clearing)
-                if cws:  # x - 0 is x: skipped without costs
+                if self._cost_win_submit:  # x - 0 is x: skipped without costs
                     np.subtract(wt0, cws, wt0)
             elif self._forward:
                 np.multiply(clearing, d_w, wt1)
                 np.subtract(bid_w, clearing, wt0)
                 np.multiply(wt0, d_w, wt0)
-                if cws:
+                if self._cost_win_submit:
                     np.subtract(wt0, cws, wt0)
             else:
                 np.multiply(clearing, d_w, wt1)
                 np.subtract(wt1, cws, wt0)
             # The winner of step s is released at s + d + 1 (its old release step is <= s).
             np.add(d_w, s_next, wt2)
-            # Per seat: the winner's payoff term, payment and release step (row 0 takes them where nobody won).
-            if fw is None:
-                spread = np.multiply(wf, self._wt_b)
-                payoff_x += spread[0]
-                pay_x = spread[1]
-                self._pay_acc_x += pay_x
-                np.maximum(self._release[0], spread[2], out=self._release[0])
-            else:  # one entry per game: scattering is cheaper than products over every seat
-                payoff_flat = payoff_x.reshape(-1)
-                payoff_flat[fw] += wt0
-                pay_x = np.zeros((n + 1, B))
-                pay_x.reshape(-1)[fw] = wt1
-                self._pay_acc_flat[fw] += wt1
-                self._release_flat[fw] = wt2
+            # Per seat: the winner's payoff term, payment and release step; one entry per game: scattering is
+            # cheaper than products over every seat.
+            payoff_flat = payoff_x.reshape(-1)
+            payoff_flat[fw] += wt0
+            pay_x = np.zeros((n + 1, B))
+            pay_x.reshape(-1)[fw] = wt1
+            self._pay_acc_flat[fw] += wt1
+            self._release_flat[fw] = wt2
             pay_seat = pay_x[1:]
         else:
             winner = self._c_none_b
             pay_seat = self._c_zero
 
         # Money: since (reset where the seat decides), reserve, game payoff; the next buffer gets the sums.
-        busy = self._busy if mask is None else np.maximum(self._busy, inactive_f)
-        since = acc[1]
+        busy_next = self._busy_p[0]  # the same array in both parities (many games)
+        busy = busy_next if mask is None else np.fmax(busy_next, inactive_f)
+        since = self._acc_rows[cur][1]
+        acc08_next = self._acc_rows[1 - cur][2]
         np.multiply(since, busy, since)
         np.add(acc, payoff, acc_next)
         any_bankrupt = False
@@ -743,51 +1149,53 @@ class AuctionGame:
             else:
                 self._r_min = float(low)
 
-        # Backoff for k steps: released at s + k.
-        if self._backoff_possible and np.count_nonzero(backoff_x):
-            left = np.multiply(alpha, self._bo_c, self._tmp)
+        # Backoff for k steps: released at s + k (> the seat's old release step).
+        n_backoff = int(_count(backoff)) if self._backoff_possible else 0
+        if 8 * n_backoff < backoff.size and n_backoff:  # few seats: on their flat indices
+            idx = np.flatnonzero(backoff)
+            left = self._alpha_flat[idx] * self._bo_c_flat[idx]
             left += self._bo_off
             np.floor(left, left)  # -(k - 1)
+            self._rel1_flat[idx] = (s_next if ended is None else s_next[idx % B]) - left
+        elif n_backoff:
+            left = np.multiply(alpha, self._bo_c, self._tmp)
+            left += self._bo_off
+            np.floor(left, left)
+            # Masked writes are slow on large arrays: max with 0 where not backing off (releases >= +0).
             np.subtract(s_next, left, left)
-            if self._small:
-                np.copyto(self._rel1, left, where=backoff)
-            else:  # masked copies are slow on large arrays: max with 0 where not backing off (releases >= 0)
-                np.multiply(left, backoff, left)
-                np.maximum(self._rel1, left, out=self._rel1)
+            np.multiply(left, backoff, left)
+            np.fmax(self._rel1, left, self._rel1)
 
-        refill = self._c_zero
-        bankrupt = self._c_false
-        game_over = self._c_false
-        game_payoff = self._c_nan
-        extrinsic = self._c_nan
-        game_end = self._c_false_b
-        jain = self._c_nan_b
         if any_bankrupt or n_ended:
             refill, bankrupt, game_over, game_payoff, extrinsic, game_end, jain = self._events(
                 payoff, acc, acc_next, any_bankrupt, ended, n_ended
             )
+            event_fields = (refill.T, bankrupt.T, game_over.T, game_payoff.T, extrinsic.T, game_end, jain)
+        else:
+            c_zero_t, c_false_t, c_nan_t, c_false_b, c_nan_b = self._quiet
+            event_fields = (c_zero_t, c_false_t, c_false_t, c_nan_t, c_nan_t, c_false_b, c_nan_b)
 
         # Free at the next step: service and backoff both over.
-        busy_until = np.maximum(self._release[0], self._release[1], out=self._tmp_x)
-        np.less_equal(busy_until, s_next, free_x)
-        self._free = free_x
-        np.logical_not(free_x, self._busy_x)
+        busy_until = np.fmax(self._rel0, self._rel1, self._tmp)
+        free_next = np.less_equal(busy_until, s_next)
+        self._free_bn = free_next.T
+        np.greater(busy_until, s_next, out=busy_next)  # as floats, in one pass
 
         # Market memory of each game (cleared at a game end).
         game = self._game
         if n_ended < B:
             if mask is None:
-                np.add.reduce(self._sb_seats, axis=1, out=game[0:2])  # bids, occupied seats
+                np.add.reduce(self._sb_p[0], axis=1, out=self._game_counts)  # bids, occupied seats
             else:  # an inactive game keeps its market memory (its occupied count is unchanged anyway)
-                counts = np.add.reduce(self._sb_seats, axis=1)
+                counts = np.add.reduce(self._sb_p[0], axis=1)
                 np.copyto(game[0], counts[0], where=mask)
                 game[1] = counts[1]
             if n_win == B:
                 if clearing is bid_w:
-                    np.copyto(game[2:4], w[0:2])
+                    np.copyto(self._game_pd, w[0:2])
                 else:
-                    np.copyto(game[2], clearing)
-                    np.copyto(game[3], d_w)
+                    game[2] = clearing
+                    game[3] = d_w
             elif n_win:
                 has = winner >= 0
                 np.copyto(game[2], clearing, where=has)
@@ -804,27 +1212,22 @@ class AuctionGame:
         else:
             if n_ended:
                 t_next_a *= ~ended
-            self._clock_a = s_next  # type: ignore[assignment]
+            self._clock_a = s_next
             self._t_a = t_next_a
             steps_left = self._length - t_next_a.astype(np.float64)
-            if mask is not None and s_next[0] == s_next[-1]:  # type: ignore[index]
+            if mask is not None and s_next[0] == s_next[-1]:
                 self._maybe_resync()
         self._n_steps += 1
         self._cur = 1 - cur
 
-        # Observation. Many games: a fresh buffer (the results keep it), constant rows copied, the others written
-        # once. Few games: the persistent buffer and its row views, copied at the end (cheaper in calls).
-        if self._small:
-            obs = self._obs
-            rows_08, row_value, row_game, row_occupied, row_time, row_since = self._obs_rows
-        else:
-            obs = np.empty(self._obs_shape, dtype=np.float32)
-            lo, hi = self._const_rows
-            np.copyto(obs[lo:hi], self._obs_const)
-            rows_08, row_value, row_game = obs[0:9:8], obs[_F_VALUE], obs[_F_GAME]
-            row_occupied, row_time, row_since = obs[_F_OCCUPIED], obs[_F_TIME], obs[_F_LAST_PAYOFF]
+        # Observation: a fresh buffer (the results keep it), constant rows copied, the others written once.
+        obs = np.empty(self._obs_shape, dtype=np.float32)
+        lo, hi = self._const_rows
+        np.copyto(obs[lo:hi], self._obs_const)
+        rows_08, row_value, row_game = obs[0:9:8], obs[_F_VALUE], obs[_F_GAME]
+        row_occupied, row_time, row_since = obs[_F_OCCUPIED], obs[_F_TIME], obs[_F_LAST_PAYOFF]
         if self._finite_reserve:
-            np.multiply(acc_next[0:2], self._scale_08, rows_08)
+            np.multiply(acc08_next, self._scale_08, rows_08)
         else:
             np.multiply(acc_next[1], self._scale[_F_LAST_PAYOFF], row_since)
         values = self._values
@@ -834,23 +1237,20 @@ class AuctionGame:
                 np.copyto(nxt, values, where=~mask)
             self._values = nxt
             assert self._values_row is not None
-            np.copyto(self._values_row, nxt)
+            self._values_row[...] = nxt
             np.multiply(nxt, self._scale[_F_VALUE], row_value)
-        if self._small:  # one call (broadcasting into float32 is slow on large arrays)
-            np.multiply(self._game_b, self._scale_game_b, row_game)
-        else:
-            np.multiply(game, self._scale_game, self._g32)
-            np.copyto(row_game, self._g32_b)
-        np.copyto(row_occupied, self._busy)
+        # Per game first (broadcasting into float32 is slow on large arrays).
+        np.multiply(game, self._scale_game, self._g32)
+        np.copyto(row_game, self._g32_b)
+        np.copyto(row_occupied, busy_next)
         if ended is None:
             row_time.fill(steps_left * self._scale_time)
         else:  # per game: scaled in float32 first (broadcasting with a cast is slow)
             np.copyto(row_time, np.multiply(steps_left, self._scale_time, out=self._time32))
         self._steps_left = steps_left  # type: ignore[assignment]
-        if self._small:
-            obs = obs.copy()
-        else:
-            self._obs = obs
+        self._obs = obs
+        self._obs_bn = obs_bn = obs.transpose(2, 1, 0)
+        price_out = np.where(submit, price, np.nan)
 
         if n_win == B:
             clearing_out = clearing  # a view of this step's fresh winner gather (or a fresh SP payment)
@@ -858,21 +1258,22 @@ class AuctionGame:
             clearing_out = clearing + self._nan_if_none[winner]
         else:
             clearing_out = self._c_nan_b
+        refill_t, bankrupt_t, game_over_t, game_payoff_t, extrinsic_t, game_end, jain = event_fields
         return StepResult._build(
             {
-                "obs": obs.transpose(2, 1, 0),
+                "obs": obs_bn,
                 "payoff": payoff.T,
-                "refill": refill.T,
-                "free": free_x[1:].T,
-                "participated": submit_x[1:].T,
+                "refill": refill_t,
+                "free": free_next.T,
+                "participated": submit.T,
                 "won": won_x[1:].T,
                 "backed_off": backoff.T,
-                "price": np.where(submit_x[1:], price, np.nan).T,
+                "price": price_out.T,
                 "payment": pay_seat.T,
-                "bankrupt": bankrupt.T,
-                "game_over": game_over.T,
-                "game_payoff": game_payoff.T,
-                "extrinsic": extrinsic.T,
+                "bankrupt": bankrupt_t,
+                "game_over": game_over_t,
+                "game_payoff": game_payoff_t,
+                "extrinsic": extrinsic_t,
                 "game_end": game_end,
                 "jain": jain,
                 "clearing_price": clearing_out,
@@ -888,7 +1289,7 @@ class AuctionGame:
         sentinel's exactly)."""
         per_game = np.add.reduce(won_x, axis=0)
         if np.count_nonzero(per_game) != per_game.shape[0] or np.count_nonzero(won_x[0] & (per_game > 1)):
-            won, _, _ = select_winner(self._score_seats, eligible, self._rng, 0)
+            won, _, _ = select_winner(self._masked_seats, eligible, self._rng, 0)
             exact = np.empty_like(won_x)
             exact[1:] = won
             exact[0] = ~won.any(axis=0)  # a NaN best score: nobody wins that game
@@ -914,8 +1315,12 @@ class AuctionGame:
         any_bankrupt: bool,
         ended: np.ndarray | None,
         n_ended: int,
+        masked: bool = False,
     ) -> tuple[np.ndarray, ...]:
-        """Bankruptcies and game ends of this step (refills, restarts) and their result fields."""
+        """Bankruptcies and game ends of this step (refills, restarts) and their result fields (seat-major).
+
+        ``masked``: bankruptcies alone are handled with masked operations (fewer calls than the flat indices,
+        cheaper for few games); the numbers are the same."""
         cfg = self._config
         B = self._n_games
         new_reserve = acc_next[0]
@@ -925,6 +1330,20 @@ class AuctionGame:
         game_end = self._c_false_b
         jain = self._c_nan_b
         extrinsic = self._c_nan
+        if any_bankrupt and masked and not n_ended:
+            bankrupt = np.less_equal(new_reserve, self._zero0)
+            if self._penalty:
+                np.subtract(payoff, self._penalty0, payoff, where=bankrupt)
+                # From the old money again (the same value where payoff did not change): exact conservation.
+                np.add(acc, payoff, acc_next, where=bankrupt)
+            game_payoff = np.where(bankrupt, game_acc, np.nan)
+            refill = np.subtract(self._initial0, new_reserve, np.zeros(self._shape), where=bankrupt)
+            new_reserve += refill  # r + 0 is r elsewhere (r > 0)
+            np.copyto(game_acc, 0.0, where=bankrupt)
+            np.copyto(self._release[:, 1:], 0.0, where=bankrupt)
+            if cfg.extrinsic_signal == "payoff":
+                extrinsic = game_payoff
+            return refill, bankrupt, bankrupt, game_payoff, extrinsic, game_end, jain
         if any_bankrupt:
             bankrupt = new_reserve <= 0.0
             # Few seats go bankrupt at once: work on their flat indices (acc rows and payoff are contiguous).

@@ -127,20 +127,25 @@ def register_scoring_rule(
     return rule
 
 
-ScoreIntoFn = Callable[[np.ndarray, np.ndarray, np.ndarray], object]  # writes into its third argument
+ScoreIntoFn = Callable[..., object]  # (price, duration, out) or, masked, (price, duration, where, out)
 
 
-def score_into(rule: ScoringRule, forward: bool, min_price: float = 0.0) -> ScoreIntoFn:
-    """A function ``f(price, duration, out)`` writing ``rule.score(price, duration, forward)`` into ``out``.
+def score_into(rule: ScoringRule, forward: bool, min_price: float = 0.0, masked: bool = False) -> ScoreIntoFn:
+    """A function writing ``rule.score(price, duration, forward)`` into an output array.
 
-    The built-in rules write with one ufunc call and no temporary (the engine's hot path); the results are
-    bit-for-bit those of ``rule.score``. With ``min_price >= 1e-12`` (prices are clipped to it) the price floor
-    of ``duration_per_price`` cannot bind and is skipped. Any other rule is called and its result copied.
+    Unmasked: ``f(price, duration, out)``. Masked: ``f(price, duration, where, out)`` writes only where ``where``
+    is True and leaves the other entries of ``out`` as they are. The built-in rules write with one ufunc call and
+    no temporary (the engine's hot path); the results are bit-for-bit those of ``rule.score``. With ``min_price
+    >= 1e-12`` (prices are clipped to it) the price floor of ``duration_per_price`` cannot bind and is skipped.
+    Any other rule is called and its result copied.
 
     :param rule: the scoring rule
     :param forward: the auction direction
     :param min_price: the smallest price the caller passes
+    :param masked: return the masked form
     """
+    if masked:
+        return _masked_score_into(rule, forward, min_price)
     if rule.score is _price_score:
         if forward:
             return lambda price, duration, out: np.copyto(out, price)
@@ -153,6 +158,23 @@ def score_into(rule: ScoringRule, forward: bool, min_price: float = 0.0) -> Scor
         return lambda price, duration, out: np.divide(duration, np.maximum(price, _PRICE_FLOOR), out=out)
     score = rule.score
     return lambda price, duration, out: np.copyto(out, score(price, duration, forward))
+
+
+def _masked_score_into(rule: ScoringRule, forward: bool, min_price: float) -> ScoreIntoFn:
+    if rule.score is _price_score:
+        if forward:
+            return lambda price, duration, where, out: np.copyto(out, price, where=where)
+        return lambda price, duration, where, out: np.negative(price, out=out, where=where)
+    if rule.score is _service_per_price_score:
+        if forward:
+            return lambda price, duration, where, out: np.multiply(price, duration, out=out, where=where)
+        if min_price >= _PRICE_FLOOR:
+            return lambda price, duration, where, out: np.divide(duration, price, out=out, where=where)
+        return lambda price, duration, where, out: np.divide(
+            duration, np.maximum(price, _PRICE_FLOOR), out=out, where=where
+        )
+    score = rule.score
+    return lambda price, duration, where, out: np.copyto(out, score(price, duration, forward), where=where)
 
 
 def resolve_scoring_name(name: str, forward: bool, mode: str, duration_rule: str) -> str:

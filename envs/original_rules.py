@@ -214,7 +214,7 @@ class OriginalRules:
         # arrays is its sentinel seat (paper rules only): the seats are rows 1..n.
         alpha = act[0, 1:]
         price = act[1, 1:]
-        free = g._free[1:] if mask is None else g._free[1:] & mask
+        free = g._free_bn.T if mask is None else g._free_bn.T & mask
         # Drawn for every game (inactive ones included, then unused): the stream does not depend on the mask.
         theta = truncated_normal(g.rng, self.loc, THRESHOLD_SCALE)
         submit = free & (alpha >= theta)

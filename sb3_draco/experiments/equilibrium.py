@@ -156,7 +156,8 @@ class EquilibriumCheck:
     :param opponent_law: the opponents' strategy in closed form (for the interim utilities)
     :param backoff_action: the learner has the join (backoff) decision
     :param default_steps: the training budget of the anchor (100k)
-    :param target_slope: BNE bid/value slope of the OLS line through the learner's bids (``None``: not checked)
+    :param target_slope: BNE bid/value slope (``metrics.bid_value_slope``, through the origin; ``None``: not
+        checked)
     :param slope_rtol: relative tolerance on the slope
     :param eps_rel_max: upper bound of ``eps_rel`` (``None``: reported only)
     :param l2_max: upper bound of the L2 distance to the BNE (``None``: reported only)
@@ -200,13 +201,17 @@ class EquilibriumCheck:
         """
         flags: dict[str, bool] = {}
         if self.target_slope is not None and self.slope_rtol is not None:
-            flags["slope"] = bool(abs(ev.slope - self.target_slope) <= self.slope_rtol * abs(self.target_slope))
+            flags["slope"] = bool(
+                abs(ev.slope - self.target_slope) <= self.slope_rtol * abs(self.target_slope)
+            )
         if self.eps_rel_max is not None:
             flags["eps_rel"] = bool(ev.eps_rel < self.eps_rel_max)
         if self.l2_max is not None:
             flags["l2"] = bool(ev.l2 < self.l2_max)
         if self.target_join_threshold is not None and self.join_tol is not None:
-            flags["join_threshold"] = bool(abs(ev.join_threshold - self.target_join_threshold) <= self.join_tol)
+            flags["join_threshold"] = bool(
+                abs(ev.join_threshold - self.target_join_threshold) <= self.join_tol
+            )
         return flags
 
 
@@ -317,13 +322,14 @@ def canonical_algo(algo: str) -> str:
 # Adam's fixed-size steps make the mean random-walk at a constant rate; a *constant* FSP mixing eta = 0.5,
 # because the default harmonic schedule leaves the best response ~1.5k of 100k decisions to learn from (as eta
 # -> 0 FSP plays psi and the best response stops learning). The policy is the registry's DracoPolicy over the
-# flat observation (nu = 1: the CNN keeps its width-1 filters only).
+# flat observation.
 _DRACO2_BASE: dict[str, Any] = {
     "n_steps": 64,
     "learning_rate": LinearSchedule(1e-3, 0.0, 1.0),
     "gae_lambda": 0.0,
     "eta_schedule": 0.5,
-    "policy_kwargs": {"log_diag_init": -2.0},
+    # nu = 1 (flat observation): only width-1 filters fit, say so instead of having wider ones dropped
+    "policy_kwargs": {"log_diag_init": -2.0, "features_extractor_kwargs": {"filter_widths": (1,)}},
 }
 
 # PPO: gamma = 0 (each auction is a one-shot decision; the next observation carries no information the payoff
@@ -339,8 +345,16 @@ _PPO_BASE: dict[str, Any] = {
     "policy_kwargs": {"log_std_init": -2.0},
 }
 
-#: ``(check, algo) -> hyperparameters`` that make the check pass (see the comments above and
-#: ``docs/equilibrium.md`` for the measured numbers); merged over the registry's defaults.
+# B9 uses the same settings, and they do NOT pass it (docs/equilibrium.md, "B9"): DRACO2 stops joining within
+# ~10k steps (averaged over U[0, 1] values joining loses, and at the start its gain is nearly uncorrelated with
+# v, E[gain * v] ~ 0 because the cutoff is ~2/3, so the network lowers alpha for every value before it learns the
+# value dependence); PPO keeps joining but settles at a threshold of ~0.80-0.85, where the cost of its own bid
+# exploration (~f * sigma^2 / 2 for a bid noise sigma) outweighs the small gain of joining, 0.13 (v - v*).
+# Wider or narrower exploration, an entropy bonus, a constant learning rate, no FSP and a lower backoff
+# threshold (joining first) were tried and made it no better.
+
+#: ``(check, algo) -> hyperparameters`` used by default (see the comments above and ``docs/equilibrium.md``
+#: for the measured numbers); merged over the registry's defaults.
 CHECK_HYPERPARAMS: dict[tuple[str, str], dict[str, Any]] = {
     **{
         (check, f"draco2-{v}"): dict(_DRACO2_BASE)
@@ -349,6 +363,20 @@ CHECK_HYPERPARAMS: dict[tuple[str, str], dict[str, Any]] = {
     },
     **{(check, "ppo"): dict(_PPO_BASE) for check in ("B6", "B7", "B9")},
 }
+# B6 (SP against truthful bots) with DRACO2: with the initial std of 0.135 (log_diag_init = -2) the learners end
+# overbidding at high values on some seeds (seed 0: CUR slope 1.049, eps_rel 0.068; seed 1: DRA slope 1.062,
+# eps_rel 0.112). Bids are clipped to max_price = 1, so for a noisy policy an overbid near the top costs little,
+# and the flat SP objective lets the mean drift there. A 3x smaller initial std (log_diag_init = -3, 0.05 in the
+# Box; PPO's -2 in its [-1, 1] Box is 0.068 in the view's) removes most of it.
+CHECK_HYPERPARAMS.update(
+    {
+        ("B6", f"draco2-{v}"): {
+            **_DRACO2_BASE,
+            "policy_kwargs": {"log_diag_init": -3.0, "features_extractor_kwargs": {"filter_widths": (1,)}},
+        }
+        for v in ("sht", "cur", "dra")
+    }
+)
 
 
 def _describe(value: Any) -> Any:
@@ -445,7 +473,11 @@ class BNEViewPolicy:
         )
 
     def predict(
-        self, observation: np.ndarray, state: Any = None, episode_start: Any = None, deterministic: bool = True
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
     ) -> tuple[np.ndarray, None]:
         """
         :param observation: ``(k, n_features)`` observations of the view (no history)
@@ -472,10 +504,11 @@ class EquilibriumEvaluation:
     """
     Distance of a policy's decisions to the BNE.
 
-    :param slope: OLS slope of bid vs value (entered decisions)
-    :param intercept: OLS intercept
-    :param r2: OLS R^2
-    :param slope_origin: least-squares slope through the origin
+    :param slope: the project's bid/value slope (:func:`~sb3_draco.envs.metrics.bid_value_slope`: least squares
+        through the origin, ``k`` exactly for ``b = k v``), over the entered decisions
+    :param intercept: intercept of the ordinary least-squares line ``b = ols_slope v + intercept``
+    :param r2: R^2 of that line
+    :param ols_slope: slope of that line (``1`` with intercept ``c`` for B9's ``v + c``)
     :param l2: RMS distance of the bids to the BNE bids (decisions where both the policy and the BNE enter)
     :param linf: largest distance there
     :param eps_rel: relative utility loss ``1 - u / u*`` (interim utilities, common values)
@@ -497,7 +530,7 @@ class EquilibriumEvaluation:
     slope: float
     intercept: float
     r2: float
-    slope_origin: float
+    ols_slope: float
     l2: float
     linf: float
     eps_rel: float
@@ -658,10 +691,10 @@ def evaluate_policy(
     nan = math.nan
     if np.count_nonzero(entered) >= 2 and np.ptp(v[entered]) > 0:
         fit = bid_value_fit(v[entered], p[entered])
-        slope, intercept, r2 = fit.slope, fit.intercept, fit.r2
-        slope_origin = bid_value_slope(v[entered], p[entered])
+        ols_slope, intercept, r2 = fit.slope, fit.intercept, fit.r2
+        slope = bid_value_slope(v[entered], p[entered])
     else:
-        slope = intercept = r2 = slope_origin = nan
+        slope = intercept = r2 = ols_slope = nan
     l2 = l2_distance(p[both], bne[both], v[both]) if both.any() else nan
     linf = linf_distance(p[both], bne[both], v[both]) if both.any() else nan
     mean_u, mean_star = float(u_policy.mean()), float(u_star.mean())
@@ -677,7 +710,7 @@ def evaluate_policy(
         slope=slope,
         intercept=intercept,
         r2=r2,
-        slope_origin=slope_origin,
+        ols_slope=ols_slope,
         l2=l2,
         linf=linf,
         eps_rel=eps,
@@ -713,8 +746,8 @@ class EquilibriumResult:
     :param tuned: trained with :data:`CHECK_HYPERPARAMS` (False: the registry defaults)
     :param centred_actions: trained and evaluated through :class:`CentredActions`
     :param hyperparams: the hyperparameters passed on top of the registry defaults (printable form)
-    :param slope: OLS slope of the learned bid vs value
-    :param intercept: its intercept
+    :param slope: bid/value slope of the learned bids (through the origin, the project's definition)
+    :param intercept: intercept of the OLS line through them (see :class:`EquilibriumEvaluation`)
     :param l2: L2 distance to the BNE bid function
     :param linf: L-infinity distance
     :param eps_rel: relative utility loss vs the BNE (best response) utility
@@ -765,9 +798,9 @@ class EquilibriumResult:
             "tuned": self.tuned,
             "centred_actions": self.centred_actions,
             "slope": self.slope,
+            "ols_slope": ev.ols_slope,
             "intercept": self.intercept,
             "r2": ev.r2,
-            "slope_origin": ev.slope_origin,
             "l2": self.l2,
             "linf": self.linf,
             "eps_rel": self.eps_rel,
@@ -788,14 +821,14 @@ class EquilibriumResult:
 
 
 class _Progress(BaseCallback):
-    """Reports the steps done to ``on_step(done)``."""
+    """Reports the steps done to ``report(done)``."""
 
-    def __init__(self, on_step: Callable[[int], None]) -> None:
+    def __init__(self, report: Callable[[int], None]) -> None:
         super().__init__()
-        self.on_step = on_step
+        self._report = report
 
     def _on_step(self) -> bool:
-        self.on_step(self.num_timesteps)
+        self._report(self.num_timesteps)
         return True
 
 
@@ -806,7 +839,7 @@ def _check_int(name: str, value: Any, low: int) -> int:
 
 
 def run_equilibrium_check(
-    check: str,
+    check: str | EquilibriumCheck,
     algo: str,
     steps: int,
     seed: int,
@@ -821,7 +854,8 @@ def run_equilibrium_check(
     """
     Train one learner on a check and evaluate its deterministic policy against the BNE.
 
-    :param check: ``"B6"``, ``"B7"`` or ``"B9"``
+    :param check: ``"B6"``, ``"B7"``, ``"B9"`` (or an :class:`EquilibriumCheck`, e.g. a variant made with
+        ``dataclasses.replace``; its hyperparameters are looked up by its ``name``)
     :param algo: learner name of ``sb3_draco.population.learners`` (``draco2-sht``, ``draco2-cur``,
         ``draco2-dra``, ``ppo``, ... or an alias)
     :param steps: training steps (learner decisions over all games, >= 1)
@@ -917,6 +951,7 @@ _TABLE_COLUMNS = (
     "seed",
     "steps",
     "slope",
+    "ols_slope",
     "intercept",
     "l2",
     "linf",
@@ -992,11 +1027,12 @@ def _plot_check(plt: Any, chk: EquilibriumCheck, results: Sequence[EquilibriumRe
         ax.plot(grid, bne, color="black", lw=2, label="BNE")
         for r in (r for r in results if r.algo == algo):
             ev = r.evaluation
-            ax.plot(ev.curve_values, ev.curve_bids, marker=".", lw=1, label=f"seed {r.seed}")
+            (line,) = ax.plot(ev.curve_values, ev.curve_bids, marker=".", lw=1, label=f"seed {r.seed}")
             if chk.backoff_action and not math.isnan(r.join_threshold):
-                ax.axvline(r.join_threshold, ls=":", lw=1)
+                ax.axvline(r.join_threshold, ls=":", lw=1, color=line.get_color())
         if chk.target_join_threshold is not None:
             ax.axvline(chk.target_join_threshold, color="black", ls="--", lw=1, label="BNE cutoff")
+        ax.set_xlim(cfg.value_low, cfg.value_high)
         ax.set_title(f"{chk.name} {algo}")
         ax.set_xlabel("value")
         ax.grid(alpha=0.3)
