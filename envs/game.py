@@ -1294,17 +1294,19 @@ class AuctionGame:
             exact[1:] = won
             exact[0] = ~won.any(axis=0)  # a NaN best score: nobody wins that game
             return exact
-        # Ties among real seats: the tied seat with the largest uniform key wins (one key per seat and game).
+        # Ties among real seats: the tied seat with the largest uniform key wins. One key per seat and game is
+        # drawn for every game (the stream does not depend on where the ties are); only the tied games are
+        # worked on (the others keep their one best row).
         won = won_x[1:]
         keys = self._rng.random(won.shape)
-        keys += 1.0
-        keys *= won
-        won_new = keys == np.maximum.reduce(keys, axis=0)
-        has = ~won_x[0]
-        won_new &= has
-        if np.count_nonzero(won_new) != np.count_nonzero(has):  # equal keys (probability ~1e-16): the first
-            won_new &= np.cumsum(won_new, axis=0) == 1
-        won_x[1:] = won_new
+        tied = np.flatnonzero(per_game > 1)
+        k = keys[:, tied]
+        k += 1.0
+        k *= won[:, tied]
+        won_tied = k == np.maximum.reduce(k, axis=0)
+        if np.count_nonzero(won_tied) != tied.size:  # equal keys (probability ~1e-16): the first
+            won_tied &= np.cumsum(won_tied, axis=0) == 1
+        won[:, tied] = won_tied
         return won_x
 
     def _events(
