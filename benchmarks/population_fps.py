@@ -4,6 +4,8 @@ Measured side by side in one run, alternating, for each ``--n-games``:
 
 * ``fp-hetero-payoff``: the paper's heterogeneous population (2 SHT, 2 CUR, 2 DRA DRACO2 learners, one per
   seat), default hyperparameters;
+* ``hetero-1-thread``: the same, torch restricted to one intra-op thread (the learners take turns, so with
+  one thread the second core idles; the default gives the learner that holds the turn every core);
 * ``all-A2C``: the same game with six stock SB3 A2C learners.
 
 A game-step is one step of one of the ``n_games`` parallel games (one engine step advances all of them). Each
@@ -12,7 +14,7 @@ first rollouts, which include torch's warm-up, are). The projection is the time 
 For scale: the authors' code takes 1-2 s per step of one game here, about six weeks for 1,000,000 steps
 (``auction-theory-anchors.md`` §3.1). Target of issue 4: >= 1,000 game-steps/s for HETERO on 2 cores.
 
-Run: ``python benchmarks/population_fps.py [--steps 400] [--n-games 16 64] [--repeats 2]``.
+Run: ``python benchmarks/population_fps.py [--steps 400] [--n-games 64 256] [--repeats 2]``.
 """
 
 from __future__ import annotations
@@ -23,16 +25,25 @@ import tempfile
 from pathlib import Path
 
 from sb3_draco.population import get_scenario, homogeneous_population
-from sb3_draco.population.runner import PopulationRunner
+from sb3_draco.population.runner import PopulationRunner, available_cores
+
+KINDS = ("hetero", "hetero-1-thread", "all-a2c")
 
 
 def measure(kind: str, n_games: int, steps: int, seed: int) -> float:
     """Game-steps per second of one population run (no TensorBoard, no progress bar)."""
     base = get_scenario("fp-hetero-payoff", n_games=n_games)
-    spec = base if kind == "hetero" else homogeneous_population(base, "a2c")
+    spec = homogeneous_population(base, "a2c") if kind == "all-a2c" else base
+    threads = 1 if kind == "hetero-1-thread" else None
     with tempfile.TemporaryDirectory() as tmp:
         runner = PopulationRunner(
-            spec, seed=seed, steps=steps, out_dir=Path(tmp), progress=False, tensorboard=False
+            spec,
+            seed=seed,
+            steps=steps,
+            out_dir=Path(tmp),
+            progress=False,
+            tensorboard=False,
+            torch_threads=threads,
         )
         # result.seconds times the lock-step loop only (not model construction and the final saves).
         result = runner.run()
@@ -42,17 +53,18 @@ def measure(kind: str, n_games: int, steps: int, seed: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=400, help="engine steps per measurement")
-    parser.add_argument("--n-games", type=int, nargs="+", default=[16, 64])
+    parser.add_argument("--n-games", type=int, nargs="+", default=[64, 256])
     parser.add_argument("--repeats", type=int, default=2)
     args = parser.parse_args()
-    kinds = ("hetero", "all-a2c")
+    kinds = KINDS
+    print(f"cores available: {available_cores()} (default torch threads)", flush=True)
     results: dict[tuple[str, int], list[float]] = {}
     for rep in range(args.repeats):
         for n_games in args.n_games:
-            for kind in kinds:  # alternated, so machine load hits both alike
+            for kind in kinds:  # alternated, so machine load hits all alike
                 fps = measure(kind, n_games, args.steps, seed=rep)
                 results.setdefault((kind, n_games), []).append(fps)
-                print(f"  repeat {rep}: {kind:8s} n_games={n_games:4d}: {fps:8.0f} game-steps/s", flush=True)
+                print(f"  repeat {rep}: {kind:15s} n_games={n_games:4d}: {fps:8.0f} game-steps/s", flush=True)
     print()
     print("| population | n_games | game-steps/s (median) | vs all-A2C | 1M game-steps | target >= 1000/s |")
     print("|---|---:|---:|---:|---:|---|")
@@ -61,7 +73,7 @@ def main() -> None:
         for kind in kinds:
             fps = statistics.median(results[(kind, n_games)])
             hours = 1e6 / fps / 3600
-            target = ("met" if fps >= 1000 else "not met") if kind == "hetero" else "-"
+            target = ("met" if fps >= 1000 else "not met") if kind.startswith("hetero") else "-"
             print(f"| {kind} | {n_games} | {fps:.0f} | {fps / a2c:.2f}x | {hours:.2f} h | {target} |")
 
 

@@ -27,6 +27,16 @@ def _add_population_args(p: argparse.ArgumentParser, steps: int, seeds: int) -> 
     p.add_argument("--checkpoint-every", type=int, default=None, help="checkpoint every N engine steps")
     p.add_argument("--no-tensorboard", action="store_true", help="do not write TensorBoard logs")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    _add_threads_arg(p)
+
+
+def _add_threads_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--torch-threads",
+        type=int,
+        default=None,
+        help="torch intra-op threads (default: every available core; the learners take turns)",
+    )
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -40,6 +50,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--out", default=None, help="run folder (default runs/<time>-fp-hetero-payoff)")
     run.add_argument("--quiet", action="store_true", help="no progress bars")
+    _add_threads_arg(run)
 
     train = sub.add_parser("train", help="train one population (a named scenario or a YAML file) over seeds")
     train.add_argument("--scenario", default=None, help="scenario name, e.g. fp-hetero-payoff (see --list)")
@@ -135,6 +146,7 @@ def _command(args: argparse.Namespace) -> int:
             out_dir=out,
             progress=not args.quiet,
             command=command,
+            torch_threads=args.torch_threads,
         )
         _print_done(out)
     elif args.command == "train":
@@ -155,6 +167,7 @@ def _command(args: argparse.Namespace) -> int:
             progress=not args.quiet,
             tensorboard=not args.no_tensorboard,
             command=command,
+            torch_threads=args.torch_threads,
         )
         _print_done(out)
     elif args.command == "compare":
@@ -177,6 +190,7 @@ def _command(args: argparse.Namespace) -> int:
             progress=not args.quiet,
             tensorboard=not args.no_tensorboard,
             command=command,
+            torch_threads=args.torch_threads,
         )
         _print_done(out)
     elif args.command == "report":

@@ -73,6 +73,7 @@ def test_frozen_models_play_in_a_population(tmp_path: Path) -> None:
         (["compare", "--algos", "draco2,ppo3"], "algorithm 'ppo3' is unknown"),
         (["train", "--scenario", "fp-hetero-payoff", "--seeds", "0"], "seeds=[] is invalid"),
         (["train", "--resume", "/nonexistent/run"], "is not a run folder"),
+        (["train", "--scenario", "fp-hetero-payoff", "--torch-threads", "0"], "torch_threads=0 is invalid"),
     ],
 )
 def test_bad_input_exits_2_with_a_clear_message(
@@ -81,6 +82,7 @@ def test_bad_input_exits_2_with_a_clear_message(
     assert main([*args, "--out", str(tmp_path / "x")] if args[0] != "report" else args) == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
+    assert not (tmp_path / "x").exists()  # nothing written
 
 
 def test_bad_population_files(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

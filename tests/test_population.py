@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_draco.envs import AuctionConfig
@@ -79,7 +80,9 @@ def test_mixed_population_lockstep_accounting(tmp_path: Path) -> None:
     steps = 60
     runner = PopulationRunner(spec, seed=3, steps=steps, out_dir=tmp_path, progress=False, tensorboard=False)
     runner.callbacks = {name: [cb] for name, cb in logs.items()}
+    threads = th.get_num_threads()
     result = runner.run()
+    assert th.get_num_threads() == threads  # the process-wide thread count is restored
     assert result.steps == steps
     rows = read_rows(tmp_path / "games.csv")
     assert list(rows[0]) == list(GAME_COLUMNS)
@@ -224,6 +227,10 @@ def test_bad_populations_are_rejected() -> None:
     )
     with pytest.raises(ValueError, match="make_bidder: name='nobody' is invalid"):
         PopulationRunner(bad_bot, steps=10)
+    good = PopulationSpec(config=config, learners=(LearnerSpec("a", "ppo", (0, 1, 2, 3, 4, 5)),))
+    for threads in (0, True, 1.5):
+        with pytest.raises(ValueError, match=rf"torch_threads={threads!r} is invalid: must be None"):
+            PopulationRunner(good, steps=10, torch_threads=threads)  # type: ignore[arg-type]
 
 
 RESUME_SCRIPT = """

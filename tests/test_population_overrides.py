@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import pytest
@@ -33,3 +34,16 @@ def test_a_file_for_an_absent_learner_is_refused(tmp_path: Path) -> None:
     path = save_hyperparams(tmp_path / "ppo.yaml", "ppo", {"n_steps": 64})
     with pytest.raises(ValueError, match="tunes 'ppo' but population 'fp-hetero-payoff' has no such learner"):
         apply_hyperparams_file(get_scenario("fp-hetero-payoff"), path)
+
+
+def test_a_different_tuned_history_is_reported_not_applied(tmp_path: Path) -> None:
+    path = save_hyperparams(tmp_path / "best.yaml", "draco2-dra", {"xi": 0.4}, meta={"history": 8})
+    base = get_scenario("fp-hetero-payoff", history=16)
+    with pytest.warns(
+        UserWarning, match="tuned with history=8, population 'fp-hetero-payoff' uses history=16"
+    ):
+        spec = apply_hyperparams_file(base, path)
+    assert spec.history == 16
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # same history: no warning
+        apply_hyperparams_file(get_scenario("fp-hetero-payoff", history=8), path)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import shutil
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -367,6 +368,22 @@ def test_write_report_compare(tmp_path: Path) -> None:
         assert_png(root / name / "plots" / "payoff.png")
     with (root / "summary.csv").open() as fh:
         assert {r["population"] for r in csv.DictReader(fh)} == set(pops)
+    assert_tables_rectangular(text)
+    # A comparison whose mixed population has not run yet: the table has no mixed columns, and stays well-formed.
+    (root / RUN_FILE).write_text(json.dumps({**meta, "populations": ["all-dra"]}))
+    shutil.rmtree(root / "mixed")
+    assert_tables_rectangular(write_report(root).read_text())
+
+
+def assert_tables_rectangular(markdown: str) -> None:
+    """Every Markdown table has as many cells in each row as its header."""
+    widths: list[int] = []
+    for line in [*markdown.splitlines(), ""]:
+        if line.startswith("|"):
+            widths.append(line.strip().strip("|").count("|") + 1)
+        elif widths:
+            assert len(set(widths)) == 1, f"a table has rows of {sorted(set(widths))} cells"
+            widths = []
 
 
 def test_compare_signals(tmp_path: Path) -> None:

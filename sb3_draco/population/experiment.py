@@ -12,7 +12,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from sb3_draco.population.runner import PopulationRunner, SeedResult
+from sb3_draco.population.runner import PopulationRunner, SeedResult, check_torch_threads
 from sb3_draco.population.scenarios import homogeneous_population, mixed_population
 from sb3_draco.population.schema import RUN_FILE, seed_dir_name
 from sb3_draco.population.spec import PopulationSpec, population_from_dict
@@ -96,6 +96,7 @@ def train_population(
     progress: bool = True,
     tensorboard: bool = True,
     command: str | None = None,
+    torch_threads: int | None = None,
 ) -> list[SeedResult]:
     """
     Train a population over several seeds (one after the other) into a run folder.
@@ -109,10 +110,12 @@ def train_population(
     :param progress: progress bars
     :param tensorboard: TensorBoard logs
     :param command: the command line recorded in ``run.json``
+    :param torch_threads: torch intra-op threads (None: every available core); see :class:`PopulationRunner`
     :return: one result per seed run in this call
     """
     out = Path(out_dir)
     seeds = _check_seeds(seeds)
+    check_torch_threads(torch_threads)
     record = {
         "kind": "train",
         "scenario": spec.name,
@@ -145,6 +148,7 @@ def train_population(
             checkpoint_every=checkpoint_every,
             progress=progress,
             tensorboard=tensorboard,
+            torch_threads=torch_threads,
         )
         results.append(runner.run(resume=resume))
     return results
@@ -169,6 +173,7 @@ def compare_algorithms(
     progress: bool = True,
     tensorboard: bool = True,
     command: str | None = None,
+    torch_threads: int | None = None,
 ) -> dict[str, list[SeedResult]]:
     """
     Every algorithm in its homogeneous population (all seats) and all of them in one mixed population, on
@@ -184,6 +189,7 @@ def compare_algorithms(
     :param progress: progress bars
     :param tensorboard: TensorBoard logs
     :param command: the command line recorded in ``run.json``
+    :param torch_threads: torch intra-op threads (None: every available core); see :class:`PopulationRunner`
     :return: population folder name -> results of its seeds
     """
     algos = list(dict.fromkeys(algos))
@@ -194,6 +200,7 @@ def compare_algorithms(
         pops["mixed"] = mixed_population(base, algos)
     out = Path(out_dir)
     seeds = _check_seeds(seeds)
+    check_torch_threads(torch_threads)
     record = {
         "kind": "compare",
         "scenario": base.name,
@@ -218,5 +225,6 @@ def compare_algorithms(
             progress=progress,
             tensorboard=tensorboard,
             command=command,
+            torch_threads=torch_threads,
         )
     return results

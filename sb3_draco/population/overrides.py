@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 from sb3_draco.common.hyperparams import HyperparamsFile, load_hyperparams
@@ -15,7 +16,8 @@ def apply_hyperparams(spec: PopulationSpec, tuned: HyperparamsFile) -> Populatio
     """
     Give every learner of ``tuned.algo`` the tuned hyperparameters (on top of its own) and apply the tuned
     ``config`` fields: ``backoff_threshold`` only on those learners' seats (the paper treats it as the bidder's own
-    parameter), any other field to the whole game.
+    parameter), any other field to the whole game. The history length is the whole population's, so a tuned
+    ``meta.history`` is not applied; a ``UserWarning`` says so when it differs from ``spec.history``.
 
     :param spec: the population
     :param tuned: the loaded file
@@ -48,6 +50,14 @@ def apply_hyperparams(spec: PopulationSpec, tuned: HyperparamsFile) -> Populatio
         config = config.replace(backoff_threshold=tuple(per_seat))
     if changes:
         config = config.replace(**changes)
+    tuned_history = tuned.meta.get("history")
+    if isinstance(tuned_history, int) and tuned_history != spec.history:
+        warnings.warn(
+            f"--hyperparams: {tuned.algo!r} was tuned with history={tuned_history}, population {spec.name!r} uses "
+            f"history={spec.history} (give --history {tuned_history} to match)",
+            UserWarning,
+            stacklevel=2,
+        )
     return spec.replace(learners=learners, config=config)
 
 

@@ -314,8 +314,10 @@ def _write_compare_report(compare: CompareData) -> Path:
 def _homo_vs_mixed_table(compare: CompareData, roles: Mapping[str, str]) -> list[str]:
     table = homogeneous_vs_mixed(compare, "game_payoff")
     mixed = [p for p, r in roles.items() if r == "mixed"]
-    head = "| type | homogeneous: payoff | " + " | ".join(f"{p}: payoff | {p} - homogeneous" for p in mixed)
-    lines = [head + " |", "|---" * (2 + 2 * len(mixed)) + "|"]
+    head = ["type", "homogeneous: payoff"] + [
+        c for p in mixed for c in (f"{p}: payoff", f"{p} - homogeneous")
+    ]
+    lines = ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
     for label, per_pop in table.items():
         homo = [p for p in per_pop if roles[p] == "homogeneous"]
         h = per_pop[homo[0]] if homo else None

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import random
 import shutil
 import time
@@ -26,7 +27,33 @@ from sb3_draco.population.recorder import GameRows, truncate_csv
 from sb3_draco.population.spec import LearnerSpec, PopulationSpec
 from sb3_draco.population.train_log import TrainTable, learner_logger
 
-__all__ = ["CHECKPOINT_DIR", "PopulationRunner", "SeedResult", "load_frozen"]
+__all__ = [
+    "CHECKPOINT_DIR",
+    "PopulationRunner",
+    "SeedResult",
+    "available_cores",
+    "check_torch_threads",
+    "load_frozen",
+]
+
+
+def available_cores() -> int:
+    """Cores this process may run on (its CPU affinity where the OS reports it)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def check_torch_threads(torch_threads: Any) -> None:
+    """Raise a ``ValueError`` unless ``torch_threads`` is None (every core) or an integer >= 1."""
+    if torch_threads is not None and (
+        isinstance(torch_threads, bool) or not isinstance(torch_threads, int) or torch_threads < 1
+    ):
+        raise ValueError(
+            f"torch_threads={torch_threads!r} is invalid: must be None (all cores) or an integer >= 1"
+        )
+
 
 CHECKPOINT_DIR = "checkpoint"
 #: Every step's learner actions: a checkpoint rebuilds the games by replaying them (see LockstepGame.replay).
@@ -88,8 +115,9 @@ class PopulationRunner:
     :param checkpoint_every: save a checkpoint every this many engine steps (None: never)
     :param progress: show a progress bar
     :param tensorboard: write TensorBoard logs under ``out_dir/tb``
-    :param torch_threads: torch intra-op threads (1 is fastest for the small networks and keeps runs
-        reproducible)
+    :param torch_threads: torch intra-op threads; None: every core this process may use. The learners take turns
+        (one runs while the others wait), so the one running gets all cores for its updates; runs with the same
+        thread count are reproducible
     :param turn_timeout: seconds a learner may hold the turn before the run is stopped (None: no limit)
     :param callbacks: learner name -> extra SB3 callbacks of its ``learn()`` (also settable as ``.callbacks``)
     """
@@ -103,7 +131,7 @@ class PopulationRunner:
         checkpoint_every: int | None = None,
         progress: bool = True,
         tensorboard: bool = True,
-        torch_threads: int = 1,
+        torch_threads: int | None = None,
         turn_timeout: float | None = None,
         callbacks: dict[str, list[BaseCallback]] | None = None,
     ) -> None:
@@ -117,6 +145,7 @@ class PopulationRunner:
             raise ValueError(
                 f"PopulationRunner: checkpoint_every={checkpoint_every!r} is invalid: must be None or an integer >= 1"
             )
+        check_torch_threads(torch_threads)
         for ls in spec.learners:
             if ls.kind == "learner":
                 check_hyperparams(ls.algo, ls.hyperparams)
@@ -131,7 +160,7 @@ class PopulationRunner:
         self.checkpoint_every = checkpoint_every
         self.progress = progress
         self.tensorboard = tensorboard
-        self.torch_threads = torch_threads
+        self.torch_threads = available_cores() if torch_threads is None else torch_threads
         self.turn_timeout = turn_timeout
         self.models: dict[str, BaseAlgorithm] = {}
         self.callbacks: dict[str, list[BaseCallback]] = dict(callbacks or {})
@@ -238,7 +267,14 @@ class PopulationRunner:
             to the checkpoint, metric rows written after it are dropped and made again
         :return: the :class:`SeedResult`
         """
+        previous = th.get_num_threads()
         th.set_num_threads(self.torch_threads)
+        try:
+            return self._run(resume)
+        finally:  # the thread count is process-wide: give the caller back its own
+            th.set_num_threads(previous)
+
+    def _run(self, resume: bool) -> SeedResult:
         spec = self.spec
         self.out_dir.mkdir(parents=True, exist_ok=True)
         ckpt = self.checkpoint_path() if resume else None
@@ -360,6 +396,14 @@ class PopulationRunner:
         made = end - start
         fps = made * spec.n_games / seconds if seconds > 0 else math.inf
         (self.out_dir / "done.json").write_text(
-            json.dumps({"steps": end, "seconds": seconds, "game_steps_per_second": fps}), encoding="utf-8"
+            json.dumps(
+                {
+                    "steps": end,
+                    "seconds": seconds,
+                    "game_steps_per_second": fps,
+                    "torch_threads": self.torch_threads,
+                }
+            ),
+            encoding="utf-8",
         )
         return SeedResult(self.seed, end, seconds, fps, rows.rows_written, self.out_dir)
