@@ -19,7 +19,12 @@ per step of fixed workloads with ``valgrind --tool=callgrind`` (repeatable on a 
 counted: the workload runs inside ``functools.reduce``, the one function callgrind collects), for the current
 engine and, with ``--compare``, the reference.
 
-Usage: ``python benchmarks/env_step.py [--repeats 9] [--scale 1.0] [--quick] [--compare REF] [--instructions]``
+``--clock cpu`` times with this thread's CPU time instead of the wall clock (the baseline too): on a machine with
+more runnable processes than cores it leaves out the waits for a core (it still sees the caches and memory
+bandwidth shared with the others).
+
+Usage: ``python benchmarks/env_step.py [--repeats 9] [--scale 1.0] [--quick] [--compare REF] [--instructions]
+[--clock wall|cpu]``
 """
 
 from __future__ import annotations
@@ -55,14 +60,19 @@ REF_PACKAGE = "engine_ref"
 
 _A, _B, _C = np.random.default_rng(0).random((3, 6))
 
+# The clock of every measurement: wall time (default) or, with --clock cpu, this thread's CPU time, which leaves
+# out the time the thread waits for a core on a machine with more runnable processes than cores.
+CLOCKS: dict[str, Callable[[], float]] = {"wall": time.perf_counter, "cpu": time.thread_time}
+_clock: list[Callable[[], float]] = [time.perf_counter]
+
 
 def baseline_call(calls: int = 2000) -> float:
     """Seconds per ``np.add(a, b, out=c)`` on 6 float64 elements (the plain numpy call)."""
-    add, a, b, c = np.add, _A, _B, _C
-    start = time.perf_counter()
+    add, a, b, c, clock = np.add, _A, _B, _C, _clock[0]
+    start = clock()
     for _ in range(calls):
         add(a, b, c)
-    return (time.perf_counter() - start) / calls
+    return (clock() - start) / calls
 
 
 @dataclass
@@ -86,12 +96,13 @@ def measure_many(runs: Sequence[Callable[[], None]], units: int, repeats: int) -
         run()  # warm-up
     times: list[list[float]] = [[] for _ in runs]
     baselines = []
+    clock = _clock[0]
     for _ in range(repeats):
         baselines.append(baseline_call())
         for i, run in enumerate(runs):
-            start = time.perf_counter()
+            start = clock()
             run()
-            times[i].append((time.perf_counter() - start) / units)
+            times[i].append((clock() - start) / units)
     return [Figure(min(t), statistics.median(t), min(baselines)) for t in times]
 
 
@@ -305,6 +316,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="skip n_games=16384 and the BidderEnv figure")
     parser.add_argument("--compare", metavar="REF", help="also time the engine of git revision/directory REF")
     parser.add_argument("--instructions", action="store_true", help="count instructions per step (valgrind)")
+    parser.add_argument(
+        "--clock",
+        choices=sorted(CLOCKS),
+        default="wall",
+        help="wall time, or this thread's CPU time (less sensitive to other processes waiting for the cores)",
+    )
     parser.add_argument("--workload", metavar="SPEC", help=argparse.SUPPRESS)  # internal: the callgrind run
     args = parser.parse_args(argv)
     if args.workload:
@@ -312,6 +329,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.repeats < 1 or not args.scale > 0:
         parser.error("--repeats must be >= 1 and --scale > 0")
+    _clock[0] = CLOCKS[args.clock]
     reference = load_reference(args.compare).AuctionGame if args.compare else None
 
     def steps_for(n_games: int) -> int:
@@ -320,7 +338,7 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"# env_step benchmark: {platform.processor() or platform.machine()}, python {platform.python_version()}, "
         f"numpy {np.__version__}, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}, "
-        f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}"
+        f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}, clock {args.clock}"
         + (f", reference engine {args.compare}" if args.compare else "")
     )
     sizes = (1, 64, 1024) if args.quick else (1, 64, 1024, 16384)

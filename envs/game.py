@@ -17,13 +17,18 @@ no backoff, a reserve cap that cannot bind). Two vectorised steps share the stat
 * few games (``n_games < 32``, :meth:`AuctionGame._step_fast`): the cost is the number of numpy calls (about
   45, most of them on a handful of numbers). Every per-seat array is handled as its ``(n_games, n_bidders)``
   transpose, so the arrays it creates are the results; the winner's price, duration, index and value come from
-  one batched product with the one-hot best row; the observation is one product of the feature rows of the money
+  one 2-D matrix product with the one-hot best rows (the diagonal blocks of a block-diagonal matrix), the bid and
+  occupied counts from one product with ones; the observation is one product of the feature rows of the money
   buffer (reserve, payoff since the last decision, occupied flags, market memory, steps left are rows of it) with
-  the scales; cheap ufunc forms throughout (the clip ufunc, ``fmin``/``fmax`` where they equal ``minimum``/
-  ``maximum``, 0-d operands instead of Python floats, no module attribute lookups);
+  the scales; cheap call forms throughout (the clip ufunc, ``fmin``/``fmax`` where they equal ``minimum``/
+  ``maximum``, 0-d operands instead of Python floats, the C functions behind ``np.dot``/``np.vdot``/
+  ``np.putmask`` without their dispatcher, ``putmask`` instead of masked ufuncs, no module attribute lookups);
 * many games (:meth:`AuctionGame._step_paper`): the memory traffic counts. The winner's bookkeeping, sparse
   backoffs and bankruptcies go through flat indices (one winner per game, few seats) instead of products over
-  every seat, masks are applied branch-free, and each observation row is written once.
+  every seat, masks are applied branch-free (data-dependent branches of ``np.where``/``copyto(where=)`` cost
+  several times a plain pass on random masks; the NaN masks of the results are built on the bits, see
+  :meth:`AuctionGame._step_paper`), an unlimited reserve is not added to, and each observation row is written
+  once.
 
 The results are bit for bit those of the straightforward formulation (``tests/test_game_golden.py`` holds the
 trajectories of the engine before this speed work).
@@ -60,7 +65,7 @@ _F_LAST_PAYOFF, _F_OCCUPIED, _F_TIME = 8, 9, 10
 
 # Score of the sentinel seat (row 0 of the engine's seat arrays): below every real score but -inf.
 _SENTINEL = -float(np.finfo(np.float64).max)
-# Below this many games the winner gather uses a batched matmul, from it on einsum and branch-free masking.
+# Below this many games the winner gather is a matrix product (_step_fast), from it on flat indices (_step_paper).
 _SMALL_BATCH = 32
 # The ufuncs behind np.clip and np.count_nonzero, called directly: their Python wrappers cost more than the
 # work on the engine's small arrays. Same results (np.clip is this ufunc; count_nonzero is this function).
@@ -76,15 +81,25 @@ try:
     from numpy._core.multiarray import count_nonzero as _count  # type: ignore[attr-defined]
 except ImportError:  # pragma: no cover - other numpy layouts
     _count = np.count_nonzero
+# The C functions behind np.vdot, np.dot and np.putmask, without the array-function dispatcher (a Python-level
+# call per use): the engine only passes plain ndarrays. Same functions, same results.
+try:
+    from numpy._core._multiarray_umath import dot as _dot  # type: ignore[attr-defined]
+    from numpy._core._multiarray_umath import putmask as _putmask
+    from numpy._core._multiarray_umath import vdot as _vdot
+except ImportError:  # pragma: no cover - other numpy layouts
+    _dot, _putmask, _vdot = np.dot, np.putmask, np.vdot
+_F64 = np.dtype(np.float64)
 
 # Bound once: module attribute lookups cost a measurable share of a few-games step.
 _add, _subtract, _multiply = np.add, np.subtract, np.multiply
 _fmax, _fmin, _rint, _floor = np.fmax, np.fmin, np.rint, np.floor
 _greater, _greater_equal, _less_equal, _equal = np.greater, np.greater_equal, np.less_equal, np.equal
-_logical_and, _matmul, _putmask, _negative = np.logical_and, np.matmul, np.putmask, np.negative
-_max_reduce, _add_reduce = np.maximum.reduce, np.add.reduce
+_logical_and, _logical_not, _negative = np.logical_and, np.logical_not, np.negative
+_max_reduce = np.maximum.reduce
+_right_shift, _bitwise_and = np.right_shift, np.bitwise_and
 
-_new = object.__new__
+_new, _setattr = object.__new__, object.__setattr__
 
 # Few-games money buffer: rows 0-10 the observed features (reserve and payoff since the last decision are money
 # rows), then the submitted floats (counted with the busy row 9) and the game payoff (money row 2).
@@ -144,8 +159,9 @@ class StepResult:
     @classmethod
     def _build(cls, data: dict[str, np.ndarray]) -> StepResult:
         # The generated frozen __init__ costs one object.__setattr__ per field; this is the engine's hot path.
-        obj = object.__new__(cls)
-        obj.__dict__.update(data)
+        # The dict becomes the instance's __dict__ (no copy): the caller passes a fresh one.
+        obj = _new(cls)
+        _setattr(obj, "__dict__", data)
         return obj
 
 
@@ -346,7 +362,7 @@ class AuctionGame:
             ``docs/architecture.md``, "Subset stepping")
         :return: the :class:`StepResult`
         """
-        if type(actions) is np.ndarray and actions.dtype == np.float64:
+        if type(actions) is np.ndarray and (actions.dtype is _F64 or actions.dtype == _F64):
             a = actions
         else:
             a = self._as_float_actions(actions)
@@ -362,7 +378,7 @@ class AuctionGame:
         # Copy the read columns, seat-major and clipped, into the action buffer. A dot product with tiny weights
         # is finite iff every entry is (it cannot overflow): one cheap test, the slow path finds the entry.
         view = self._act_read
-        if not math.isfinite(np.vdot(a, self._finite_weights)):
+        if not math.isfinite(_vdot(a, self._finite_weights)):
             self._load_nonfinite(a, mask)
             np.minimum(view, self._hi, out=view)
         elif self._small:  # maximum then minimum: the clip ufunc's strided loop differs on signed zeros
@@ -456,20 +472,32 @@ class AuctionGame:
         self._lo = np.array([0.0, cfg.min_price, 1.0])[:k, None, None]
         self._hi = np.array([1.0, cfg.max_price, float(cfg.max_duration)])[:k, None, None]
         self._max_price = float(cfg.max_price)
-        # One-hot best row as floats, and the winner gather: batched matmul for few games, einsum for many.
-        self._wf = np.zeros((n + 1, B))
-        self._wf_seats = self._wf[1:]
-        self._q_batched = act[1:].transpose(2, 0, 1)  # (B, rows - 1, n + 1)
-        self._wf_batched = self._wf.T[:, :, None]  # (B, n + 1, 1)
-        # The gather's output (few games), reused: rows price, duration, index[, value] of each game's winner.
-        self._w3 = np.zeros((B, rows - 1, 1))
-        self._w_rows = tuple(self._w3[:, r, 0] for r in range(rows - 1))
-        self._w_pd = self._w3[:, 0:2, 0].T  # (2, B): price and duration, the market memory
+        # One-hot best row as floats, and the winner gather: a matrix product for few games, flat indices for many.
         self._q_flat = act[1:].reshape(rows - 1, (n + 1) * B)
+        if B < _SMALL_BATCH:
+            # The one-hot rows are the diagonal blocks of a block-diagonal ((n + 1) B, B) matrix (the rest stays
+            # 0): the winner's price, duration, index and value of every game are one 2-D product with it,
+            # q_flat . W, the cheapest product numpy has (no gufunc machinery).
+            self._gather = np.zeros(((n + 1) * B, B))
+            item = self._gather.itemsize
+            self._wf = np.lib.stride_tricks.as_strided(
+                self._gather, shape=(n + 1, B), strides=(B * B * item, (B + 1) * item)
+            )
+        else:
+            self._wf = np.zeros((n + 1, B))
+        self._wf_seats = self._wf[1:]
+        self._wf_sentinel = self._wf[0]
+        # The gather's output (few games), reused: rows price, duration, index[, value] of each game's winner.
+        self._w_out = np.zeros((rows - 1, B))
+        self._w_rows = tuple(self._w_out)
+        self._w_pd = self._w_out[0:2]  # price and duration: the market memory
         self._row_offsets = np.arange(n + 1, dtype=np.float64) * B  # flat index of row r, game b: r * B + b
         self._cols_f = np.arange(B, dtype=np.float64)
         self._nan_if_none = np.zeros(n + 1)  # indexed by the winner: NaN at -1 (no winner), else 0
         self._nan_if_none[-1] = np.nan
+        # np.nan's bit pattern (0x7ff8000000000000) as uint64 and int64 0-d arrays, for branch-free NaN masks.
+        self._nan_bits_u = np.array(np.nan).view(np.uint64)
+        self._nan_bits_i = np.array(np.nan).view(np.int64)
         thr = cfg.thresholds
         self._thr = np.ascontiguousarray(np.broadcast_to(thr[:, None], (n, B)))
         self._backoff_possible = bool((thr > 0).any())
@@ -484,7 +512,6 @@ class AuctionGame:
         self._alpha_flat, self._bo_c_flat = self._alpha.reshape(-1), self._bo_c.reshape(-1)
         self._rule = resolve_scoring(cfg.scoring, cfg.forward, cfg.mode, cfg.duration_rule)
         self._score_into = score_into(self._rule, cfg.forward, cfg.min_price)
-        self._score_where = score_into(self._rule, cfg.forward, cfg.min_price, masked=True)
         # A user rule may return NaN (that game then has no winner); the built-in rules cannot (finite clipped
         # inputs, prices floored), so only user rules pay for the NaN test of the best scores.
         self._nan_scores = self._rule.score not in _BUILTIN_SCORES
@@ -492,6 +519,7 @@ class AuctionGame:
         self._masked_x = np.full((n + 1, B), -np.inf)
         self._masked_x[0] = _SENTINEL
         self._masked_seats = self._masked_x[1:]
+        self._masked_flat = self._masked_x.reshape(-1)
         self._reserve_price = cfg.reserve_price
         if cfg.reserve_price is not None:
             self._alone_price = float(cfg.reserve_price)
@@ -508,8 +536,11 @@ class AuctionGame:
         )  # winner's payoff on top of the submit cost
         # 0-d arrays: as ufunc operands they cost less than Python floats (same numbers).
         self._cd0, self._ci0 = np.array(self._cost_delta), np.array(self._cost_idle)
+        self._idle_payoff = float(np.add(0.0, self._ci0))  # 0 + idle, as the many-games step computes it
         self._cws0, self._bc0 = np.array(self._cost_win_submit), np.array(self._backoff_cost)
         self._zero0, self._one0 = np.zeros(()), np.ones(())
+        self._nan0, self._minus_inf0 = np.array(np.nan), np.array(-np.inf)
+        self._ones_n = np.ones(n)
         self._penalty0, self._initial0 = np.array(self._penalty), np.array(cfg.initial_reserve)
         self._alone0 = np.array(self._alone_price)
         # Second price with the price rule: the payment is max(second, alone) (forward) or min(-second, alone)
@@ -550,8 +581,9 @@ class AuctionGame:
         # Observation rows that never change: [own cost, n_bidders], the private value in paper mode, the
         # reserve when unlimited (0).
         self._const_rows = (
-            0 if not self._finite_reserve else (2 if self._textbook else 1),
-            _F_SEATS + 1,
+            ([_F_RESERVE] if not self._finite_reserve else [])
+            + ([] if self._textbook else [_F_VALUE])
+            + [_F_COST, _F_SEATS]
         )
         self._wt = np.zeros((3, B))  # per game: winner's payoff term, payment, release step
         self._wt_b = self._wt[:, None, :]
@@ -592,8 +624,8 @@ class AuctionGame:
         obs = self._obs = np.zeros((N_FEATURES, n, B), dtype=np.float32)
         obs[_F_COST] = cfg.carrying_cost * scale[_F_COST]
         obs[_F_SEATS] = 1.0 * scale[_F_SEATS]
-        lo, hi = self._const_rows
-        self._obs_const = obs[lo:hi].copy()
+        # Each constant row holds one number: filled (a write) rather than copied (a read and a write).
+        self._obs_const = tuple((row, obs[row, 0, 0]) for row in self._const_rows)
         self._obs_rows = (
             obs[0:9:8],
             obs[_F_VALUE],
@@ -734,8 +766,8 @@ class AuctionGame:
     def _step_fast(self, a: np.ndarray, mask: np.ndarray | None) -> StepResult:
         """One step of rules="paper" (paper and textbook modes) for few games, where the cost is the number of
         numpy calls: every per-seat array is a ``(n_games, n_bidders)`` view of seat-major memory, so that new
-        arrays are the results without transposing; the winner's values come from one batched product with the
-        one-hot best row; the observation is one product of the feature rows of the money buffer with the scales.
+        arrays are the results without transposing; the winner's values come from one matrix product with the
+        one-hot best rows; the observation is one product of the feature rows of the money buffer with the scales.
         The numbers are bit for bit those of the engine's earlier few-games step (tests/test_game_golden.py); they
         differ from :meth:`_step_paper`'s only in the sign of some zeros, as they always did (an input price -0.0
         at a price floor +0.0 becomes +0.0 here; an idle seat's payoff -0.0 may become +0.0 here)."""
@@ -755,7 +787,7 @@ class AuctionGame:
         if self._finite_reserve:
             _fmin(self._max_price0, self._acc_rows[cur][0], hi_price)
         view = self._act_read
-        if not math.isfinite(np.vdot(a, self._finite_weights)):
+        if not math.isfinite(_vdot(a, self._finite_weights)):
             self._load_nonfinite(a, mask, lo)
             np.minimum(view, hi, out=view)
         elif self._negative_zero_floor:  # min_price = -0.0: maximum's signed-zero ties (returns the bound)
@@ -801,16 +833,20 @@ class AuctionGame:
             r = self._reserve_price
             eligible = submit & ((price >= r) if self._forward else (price <= r))
         sf_n[...] = submit
+        # Not submitted: NaN in the price result; not eligible: -inf score (two cheap putmasks, no masked ufunc).
+        not_submit = _logical_not(submit)
+        not_eligible = not_submit if eligible is submit else _logical_not(eligible)
 
         # Winner: best score among eligible seats (the sentinel, column 0, when none), uniform random tie-break.
-        masked.fill(-np.inf)
-        self._score_where(price, dur, eligible, masked)
+        self._score_into(price, dur, masked)
+        _putmask(masked, not_eligible, self._minus_inf0)
         best = _max_reduce(masked_x, axis=1, keepdims=True)
         won_x = _equal(masked_x, best)
         # A tie somewhere, or a NaN best score (no best row: it could hide a tie elsewhere from the count).
         if _count(won_x) != B or (self._nan_scores and np.isnan(best).any()):
             won_x = self._break_ties(eligible.T, won_x.T).T
-        n_win = B - int(_count(won_x[:, 0]))
+        wf[...] = won_x
+        n_win = B - int(_count(self._wf_sentinel))
 
         # Payoff: carrying cost for all, joining + entry for participants, backoff cost, winner's payoff.
         if mask is None:
@@ -828,16 +864,15 @@ class AuctionGame:
             _subtract(payoff, self._bc0, payoff, where=backoff)
         clearing: np.ndarray = self._c_nan_b
         if n_win:
-            wf[...] = won_x
-            # Winner's price, duration, index and value: one batched product with the one-hot best row.
-            _matmul(self._q_batched, self._wf_batched, out=self._w3)
+            # Winner's price, duration, index and value: one product with the block-diagonal one-hot rows.
+            _dot(self._q_flat, self._gather, self._w_out)
             w = self._w_rows
             bid_w, d_w = w[0], w[1]
             winner = w[2].astype(np.int64)
             wt0, wt1, wt2 = self._wt_rows
             cws = self._cws0
             if self._sp:  # the runner-up: the best eligible score but the winner's (the sentinel stays)
-                masked[won_x[:, 1:]] = -np.inf
+                _putmask(masked, won_x[:, 1:], self._minus_inf0)
                 second = _max_reduce(masked, axis=1)
                 if self._sp_price_rule:  # critical_payment of the price rule, in one or two calls
                     if self._forward:  # where(second == -inf, alone, second), then at least the reserve price
@@ -911,10 +946,11 @@ class AuctionGame:
         # Market memory of each game (cleared at a game end).
         game = self._game
         if n_ended < B:
+            # Bids and occupied seats: sums of 0/1 floats (exact), as a product with ones (cheaper than a reduce).
             if mask is None:
-                _add_reduce(sb_n, axis=2, out=self._game_counts)  # bids, occupied seats
+                _dot(sb_n, self._ones_n, self._game_counts)
             else:  # an inactive game keeps its market memory (its occupied count is unchanged anyway)
-                counts = _add_reduce(sb_n, axis=2)
+                counts = _dot(sb_n, self._ones_n)
                 np.copyto(game[0], counts[0], where=mask)
                 game[1] = counts[1]
             if n_win == B:
@@ -962,8 +998,8 @@ class AuctionGame:
         scale_t, obs_out, obs64 = self._fast_obs
         _multiply(feat_n, scale_t, obs_out)
         self._obs_bn = obs = obs64.astype(np.float32)
-        price_out = self._c_nan.copy().T  # NaN where not submitted
-        _putmask(price_out, submit, price)
+        price_out = price.copy()
+        _putmask(price_out, not_submit, self._nan0)  # NaN where not submitted
 
         if n_win == B:  # a copy of the reused winner gather, or the fresh SP payment
             clearing_out = clearing.copy() if clearing is bid_w else clearing
@@ -973,7 +1009,9 @@ class AuctionGame:
             clearing_out = self._c_nan_b
         refill_t, bankrupt_t, game_over_t, game_payoff_t, extrinsic_t, game_end, jain = event_fields
         result = _new(StepResult)  # as StepResult._build, inlined
-        result.__dict__.update(
+        _setattr(
+            result,
+            "__dict__",
             {
                 "obs": obs,
                 "payoff": payoff,
@@ -993,7 +1031,7 @@ class AuctionGame:
                 "clearing_price": clearing_out,
                 "winner": winner,
                 "values": self._quiet[2] if values is self._c_nan else values.T,
-            }
+            },
         )
         return result
 
@@ -1070,10 +1108,11 @@ class AuctionGame:
         payoff = payoff_x[1:]
         if self._cost_delta:
             np.multiply(sf, self._cd0, payoff)
+            payoff += cost_idle
+        elif mask is None:  # 0 + idle everywhere: one number, written (not computed from a zero array)
+            payoff.fill(self._idle_payoff)
         else:
             np.add(self._c_zero, cost_idle, payoff)
-        if self._cost_delta:
-            payoff += cost_idle
         if self._backoff_cost and self._backoff_possible:  # x - 0 is x: subtract only where backing off
             np.subtract(payoff, self._bc0, payoff, where=backoff)
         clearing: np.ndarray = self._c_nan_b
@@ -1090,15 +1129,15 @@ class AuctionGame:
             winner = w[2].astype(np.int64)
             wt0, wt1, wt2 = self._wt_rows
             cws = self._cws0
-            if self._sp:  # the runner-up: the best eligible score but the winner's (the sentinel stays)
-                np.copyto(masked, -np.inf, where=won_x[1:])
+            if self._sp:  # the runner-up: the best eligible score but the winner's
+                # The winner's score to -inf through its flat index (one entry per game, no masked pass over every
+                # seat); where nobody wins that is the sentinel's, restored afterwards.
+                self._masked_flat[fw] = -np.inf
+                second = np.maximum.reduce(masked, axis=0)
+                if n_win < B:
+                    masked_x[0] = _SENTINEL
                 clearing = critical_payment(
-                    self._rule,
-                    np.maximum.reduce(masked, axis=0),
-                    d_w,
-                    self._forward,
-                    self._alone_price,
-                    self._reserve_price,
+                    self._rule, second, d_w, self._forward, self._alone_price, self._reserve_price
                 )
             else:
                 clearing = bid_w
@@ -1140,7 +1179,10 @@ class AuctionGame:
         since = self._acc_rows[cur][1]
         acc08_next = self._acc_rows[1 - cur][2]
         np.multiply(since, busy, since)
-        np.add(acc, payoff, acc_next)
+        if self._finite_reserve:
+            np.add(acc, payoff, acc_next)
+        else:  # an unlimited reserve stays inf (inf + finite payoff) in both buffers: not added
+            np.add(acc[1:], payoff, acc_next[1:])
         any_bankrupt = False
         if self._finite_reserve:
             low = np.minimum.reduce(self._acc_reserve_flat[1 - cur])
@@ -1220,10 +1262,10 @@ class AuctionGame:
         self._n_steps += 1
         self._cur = 1 - cur
 
-        # Observation: a fresh buffer (the results keep it), constant rows copied, the others written once.
+        # Observation: a fresh buffer (the results keep it), constant rows filled, the others written once.
         obs = np.empty(self._obs_shape, dtype=np.float32)
-        lo, hi = self._const_rows
-        np.copyto(obs[lo:hi], self._obs_const)
+        for row, value in self._obs_const:
+            obs[row].fill(value)
         rows_08, row_value, row_game = obs[0:9:8], obs[_F_VALUE], obs[_F_GAME]
         row_occupied, row_time, row_since = obs[_F_OCCUPIED], obs[_F_TIME], obs[_F_LAST_PAYOFF]
         if self._finite_reserve:
@@ -1250,12 +1292,17 @@ class AuctionGame:
         self._steps_left = steps_left  # type: ignore[assignment]
         self._obs = obs
         self._obs_bn = obs_bn = obs.transpose(2, 1, 0)
-        price_out = np.where(submit, price, np.nan)
+        # price where submitted, NaN elsewhere, branch-free (np.where is slow on random masks) and without a
+        # floating-point exception, on the bits: NaN's bit pattern shifted right by the bits of the submitted float
+        # (1.0: a shift by >= 64 bits, giving 0; 0.0: no shift) is +0.0 or NaN, and price - (+0.0) is price
+        # exactly (signed zeros included), price - NaN this NaN (np.nan's bits).
+        zero_or_nan = _right_shift(self._nan_bits_u, sf.view(np.uint64)).view(np.float64)
+        price_out = _subtract(price, zero_or_nan, zero_or_nan)
 
         if n_win == B:
             clearing_out = clearing  # a view of this step's fresh winner gather (or a fresh SP payment)
-        elif n_win:
-            clearing_out = clearing + self._nan_if_none[winner]
+        elif n_win:  # + 0.0 (a winner: winner & NaN bits is 0) or NaN (-1, all bits set), branch-free
+            clearing_out = _add(clearing, _bitwise_and(winner, self._nan_bits_i).view(np.float64))
         else:
             clearing_out = self._c_nan_b
         refill_t, bankrupt_t, game_over_t, game_payoff_t, extrinsic_t, game_end, jain = event_fields
