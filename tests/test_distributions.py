@@ -1,13 +1,19 @@
 """Tests of the full-covariance (Cholesky) Gaussian action distribution."""
 
 import math
+from typing import Any
 
+import numpy as np
 import pytest
 import torch as th
 from stable_baselines3.common.distributions import kl_divergence
 from torch.distributions import MultivariateNormal
 
-from sb3_draco.common.distributions import CholeskyGaussianDistribution, inverse_softplus
+from sb3_draco.common.distributions import (
+    CholeskyGaussianDistribution,
+    inverse_softplus,
+    validate_log_diag_init,
+)
 
 th.set_num_threads(1)
 
@@ -171,6 +177,83 @@ def test_initial_std_and_correlation(log_diag_init: float) -> None:
     dist.proba_distribution(mean_net(latent), tril_net(latent))
     th.testing.assert_close(dist.stddev, th.full((12, 3), math.exp(log_diag_init)), rtol=1e-5, atol=1e-6)
     th.testing.assert_close(dist.correlation(), th.eye(3).expand(12, 3, 3), rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "log_diag_init", [(-3.0, -0.5, 1.5), [0.0, -2.0, -1.0], np.array([-1.0, 0.5, -4.0]), (-2, 0, 1)]
+)
+def test_per_dimension_initial_std_and_correlation(log_diag_init: Any) -> None:
+    dist = CholeskyGaussianDistribution(3, min_diag=1e-4)
+    mean_net, tril_net = dist.proba_distribution_net(latent_dim=7, log_diag_init=log_diag_init)
+    latent = th.randn(12, 7, generator=th.Generator().manual_seed(0)) * 3.0
+    dist.proba_distribution(mean_net(latent), tril_net(latent))
+    expected = th.tensor([math.exp(float(v)) for v in log_diag_init]).expand(12, 3)
+    th.testing.assert_close(dist.stddev, expected, rtol=1e-5, atol=1e-6)
+    th.testing.assert_close(dist.correlation(), th.eye(3).expand(12, 3, 3), rtol=0, atol=1e-6)
+    # Each dimension's raw diagonal is bit-identical to the one the float path gives for its value, so the
+    # initial std of dimension i is exactly what log_diag_init=value_i gives.
+    for i, value in enumerate(log_diag_init):
+        _, scalar_net = CholeskyGaussianDistribution(3, min_diag=1e-4).proba_distribution_net(7, float(value))
+        assert th.equal(tril_net.bias[i], scalar_net.bias[i])
+    assert th.count_nonzero(tril_net.bias[3:]) == 0
+    assert th.count_nonzero(tril_net.weight) == 0
+
+
+def test_constant_sequence_builds_the_same_heads_as_the_float() -> None:
+    heads = []
+    for log_diag_init in (-0.5, (-0.5, -0.5, -0.5)):
+        th.manual_seed(5)
+        heads.append(CholeskyGaussianDistribution(3).proba_distribution_net(6, log_diag_init=log_diag_init))
+    (mean_a, tril_a), (mean_b, tril_b) = heads
+    for a, b in ((mean_a, mean_b), (tril_a, tril_b)):
+        assert th.equal(a.weight, b.weight) and th.equal(a.bias, b.bias)
+
+
+def test_validate_log_diag_init_returns_a_float_or_a_tuple() -> None:
+    assert validate_log_diag_init(-1, 1e-4) == -1.0 and isinstance(validate_log_diag_init(-1, 1e-4), float)
+    assert validate_log_diag_init([-1, 0.5], 1e-4, action_dim=2) == (-1.0, 0.5)
+    assert validate_log_diag_init(np.array([-1.0, 0.5], dtype=np.float32), 1e-4, 2) == (-1.0, 0.5)
+    assert validate_log_diag_init((np.float32(-2.0),), 1e-4, 1) == (-2.0,)
+    checked = validate_log_diag_init((-1.0, 0.5, 2.0), 1e-4)  # no action_dim: the length is not checked
+    assert checked == (-1.0, 0.5, 2.0) and all(type(v) is float for v in checked)
+
+
+@pytest.mark.parametrize(
+    ("bad", "match"),
+    [
+        (
+            (-1.0, -1.0),
+            r"log_diag_init must have one entry per action dimension \(length action_dim=3\), got "
+            r"length 2: \(-1.0, -1.0\)",
+        ),
+        ([0.0] * 4, r"length action_dim=3\), got length 4"),
+        ((), r"non-empty 1-D sequence"),
+        (np.zeros((3, 1)), r"non-empty 1-D sequence"),
+        ([[0.0, 0.0, 0.0]], r"non-empty 1-D sequence"),
+        (
+            (0.0, -5.0, 0.0),
+            r"log_diag_init\[1\] must be finite and in \(log\(min_diag\), 20.0\] = "
+            r"\(-2.303, 20.0\].*got -5.0",
+        ),
+        ((0.0, 0.0, 25.0), r"log_diag_init\[2\] must be finite and in .*got 25.0"),
+        ((float("nan"), 0.0, 0.0), r"log_diag_init\[0\] .*got nan"),
+        ((0.0, float("inf"), 0.0), r"log_diag_init\[1\] .*got inf"),
+        ((0.0, math.log(0.1), 0.0), r"log_diag_init\[1\]"),
+    ],
+)
+def test_bad_per_dimension_log_diag_init_is_refused(bad: Any, match: str) -> None:
+    dist = CholeskyGaussianDistribution(3, min_diag=0.1)
+    with pytest.raises(ValueError, match=match):
+        dist.proba_distribution_net(4, log_diag_init=bad)
+
+
+@pytest.mark.parametrize(
+    "bad", ["-1.0", (0.0, "x", 0.0), (0.0, None, 0.0), (True, 0.0, 0.0), [0.0, [1.0], 0.0]]
+)
+def test_wrong_type_per_dimension_log_diag_init_is_a_type_error(bad: Any) -> None:
+    dist = CholeskyGaussianDistribution(3)
+    with pytest.raises(TypeError, match="log_diag_init"):
+        dist.proba_distribution_net(4, log_diag_init=bad)
 
 
 def test_kl_divergence_helper_works() -> None:

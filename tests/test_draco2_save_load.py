@@ -124,3 +124,26 @@ def test_set_parameters_rejects_missing_modules(tmp_path: pathlib.Path) -> None:
     del params["credit_assigner"]
     with pytest.raises(ValueError, match="credit_assigner"):
         model.set_parameters(params, exact_match=True)  # type: ignore[arg-type]
+
+
+def test_per_dimension_initial_std_with_fsp(tmp_path: pathlib.Path) -> None:
+    """A per-dimension ``log_diag_init`` reaches the actor and psi (FSP on), and survives save/load."""
+    kwargs = tiny_kwargs("MlpPolicy")
+    dims = int(np.prod(vec_env(1).action_space.shape))
+    init = tuple(-1.0 - 0.5 * i for i in range(dims))
+    kwargs["policy_kwargs"] = {**kwargs["policy_kwargs"], "log_diag_init": init}
+    model = DRACO2("MlpPolicy", vec_env(1), variant="dra", **kwargs)
+    assert model.fsp_mixer is not None
+    np.testing.assert_allclose(model.fsp_mixer.psi.log_std.detach().numpy(), init, rtol=0, atol=1e-7)
+    obs = th.as_tensor(vec_env(1).reset(), dtype=th.float32)
+    std = model.policy.get_distribution(obs).distribution.stddev.detach().numpy()[0]
+    np.testing.assert_allclose(std, np.exp(init), rtol=1e-5)
+    model.learn(32)
+    model.save(tmp_path / "per_dim.zip")
+    loaded = DRACO2.load(tmp_path / "per_dim.zip", device="cpu")
+    assert tuple(loaded.policy.log_diag_init) == init
+    assert_same_state(model, loaded)
+    with pytest.raises(ValueError, match="log_diag_init"):
+        DRACO2(
+            "MlpPolicy", vec_env(1), **{**kwargs, "policy_kwargs": {"log_diag_init": (-1.0,) * (dims + 1)}}
+        )

@@ -647,3 +647,15 @@ def test_saved_fsp_models_load_in_a_fresh_process(tmp_path) -> None:
     )
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True).stdout
     assert out.split() == ["FSPCholeskyActorCriticPolicy", "32", "32", "FSPWidePolicy", "32", "32"]
+
+
+def test_psi_initial_std_per_dimension() -> None:
+    from sb3_draco.common.fsp_psi import BehaviourNetwork
+
+    psi = BehaviourNetwork(4, 2, log_std_init=(0.0, -1.5))
+    assert psi.log_std.tolist() == [0.0, -1.5]
+    assert BehaviourNetwork(4, 2, log_std_init=-1.0).log_std.tolist() == [-1.0, -1.0]
+    with pytest.raises(ValueError, match=r"length action_dim=2"):
+        BehaviourNetwork(4, 2, log_std_init=(0.0, -1.0, -2.0))
+    with pytest.raises(ValueError, match=r"log_std_init must lie in log_std_bounds"):
+        BehaviourNetwork(4, 2, log_std_init=(0.0, -9.0))

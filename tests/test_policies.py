@@ -260,6 +260,84 @@ def test_invalid_kwargs_raise_value_error(kwargs: dict[str, Any], match: str) ->
         _make_policy(spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32), **kwargs)
 
 
+def test_per_dimension_log_diag_init_sets_each_initial_std() -> None:
+    policy = _make_policy(spaces.Box(0.0, 1.0, shape=(3,), dtype=np.float32), log_diag_init=[0.0, -3.0, -1.0])
+    assert policy.log_diag_init == (0.0, -3.0, -1.0)
+    assert isinstance(policy.log_diag_init, tuple)
+    obs = np.random.default_rng(2).uniform(-1, 1, size=(32, 2)).astype(np.float32)
+    stats = policy.distribution_stats(obs)
+    # ortho_init leaves the Cholesky head alone: std exp(log_diag_init[i]) in dimension i, for every state.
+    np.testing.assert_allclose(stats["std"], np.exp([0.0, -3.0, -1.0]), rtol=1e-5)
+    np.testing.assert_allclose(stats["scale_tril_diag"], np.exp([0.0, -3.0, -1.0]), rtol=1e-5)
+    np.testing.assert_allclose(stats["correlation"], np.eye(3), atol=1e-6)
+    # The same initial std per dimension as a policy built with each value as a float.
+    for i, value in enumerate((0.0, -3.0, -1.0)):
+        scalar = _make_policy(spaces.Box(0.0, 1.0, shape=(3,), dtype=np.float32), log_diag_init=value)
+        assert th.equal(policy.tril_net.bias[i], scalar.tril_net.bias[i])
+
+
+def test_per_dimension_log_diag_init_survives_save_load(tmp_path: Path) -> None:
+    env = TargetEnv()
+    policy_kwargs = {"log_diag_init": [-0.5, -2.0, 0.25], "net_arch": [16]}
+    model = PPO(CholeskyActorCriticPolicy, env, seed=5, device="cpu", policy_kwargs=policy_kwargs, **PPO_FAST)
+    assert model.policy.log_diag_init == (-0.5, -2.0, 0.25)
+    model.learn(128)
+    obs = np.stack([env.observation_space.sample() for _ in range(20)])
+    expected, _ = model.predict(obs, deterministic=True)
+    expected_stats = model.policy.distribution_stats(obs)
+    model.save(tmp_path / "model.zip")
+    loaded = PPO.load(tmp_path / "model.zip", device="cpu")
+    assert loaded.policy.log_diag_init == (-0.5, -2.0, 0.25)
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], expected)
+    for key, value in loaded.policy.distribution_stats(obs).items():
+        np.testing.assert_array_equal(value, expected_stats[key])
+    model.policy.save(tmp_path / "policy.pt")
+    policy = CholeskyActorCriticPolicy.load(tmp_path / "policy.pt", device="cpu")
+    assert policy.log_diag_init == (-0.5, -2.0, 0.25)
+    np.testing.assert_array_equal(policy.predict(obs, deterministic=True)[0], expected)
+
+
+def test_draco2_without_fsp_takes_a_per_dimension_log_diag_init(tmp_path: Path) -> None:
+    from test_draco2 import tiny_kwargs, vec_env
+
+    from sb3_draco import DRACO2
+
+    kwargs = tiny_kwargs("DracoPolicy", fsp=False)
+    kwargs["policy_kwargs"]["log_diag_init"] = (0.0, -2.5)
+    model = DRACO2("DracoPolicy", vec_env(2, history=True), variant="sht", **kwargs)
+    obs = model.env.reset()
+    np.testing.assert_allclose(model.policy.distribution_stats(obs)["std"], np.exp([0.0, -2.5]), rtol=1e-5)
+    model.learn(32)
+    model.save(tmp_path / "draco2.zip")
+    loaded = DRACO2.load(tmp_path / "draco2.zip", env=vec_env(2, history=True), device="cpu")
+    assert loaded.policy.log_diag_init == (0.0, -2.5)
+    for name, value in model.policy.state_dict().items():
+        assert th.equal(value, loaded.policy.state_dict()[name]), name
+
+
+@pytest.mark.parametrize(
+    ("log_diag_init", "error", "match"),
+    [
+        (
+            (-1.0,),
+            ValueError,
+            r"log_diag_init must have one entry per action dimension \(length action_dim=2\)",
+        ),
+        ((-1.0, 0.0, 1.0), ValueError, r"length action_dim=2\), got length 3"),
+        ((-1.0, float("nan")), ValueError, r"log_diag_init\[1\] must be finite"),
+        ((-20.0, 0.0), ValueError, r"log_diag_init\[0\] must be finite and in \(log\(min_diag\), 20.0\]"),
+        ((0.0, 21.0), ValueError, r"log_diag_init\[1\] .*got 21.0"),
+        ("ab", TypeError, "log_diag_init"),
+        ((0.0, "1"), TypeError, r"log_diag_init\[1\] must be a float"),
+    ],
+)
+def test_bad_per_dimension_log_diag_init_is_refused(
+    log_diag_init: Any, error: type[Exception], match: str
+) -> None:
+    with pytest.raises(error, match=match):
+        _make_policy(spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32), log_diag_init=log_diag_init)
+
+
 @pytest.mark.slow
 def test_ppo_learns_a_state_dependent_target() -> None:
     env = Monitor(TargetEnv())

@@ -7,8 +7,11 @@ decision, the price and the duration are *correlated* (paper, "The RL Algorithm"
 """
 
 import math
+import numbers
+from collections.abc import Sequence
 from typing import TypeVar
 
+import numpy as np
 import torch as th
 from stable_baselines3.common.distributions import Distribution
 from torch import nn
@@ -38,23 +41,52 @@ def validate_min_diag(min_diag: float) -> float:
     return float(min_diag)
 
 
-def validate_log_diag_init(log_diag_init: float, min_diag: float) -> float:
+def validate_log_diag_init(
+    log_diag_init: float | Sequence[float] | np.ndarray, min_diag: float, action_dim: int | None = None
+) -> float | tuple[float, ...]:
     """
     Check the initial log standard deviation against the diagonal floor.
 
-    :param log_diag_init: initial ``log`` of every diagonal entry of ``L``;
-        allowed range ``(log(min_diag), MAX_LOG_DIAG_INIT]``
+    :param log_diag_init: initial ``log`` of the diagonal entries of ``L``: one float for every action
+        dimension, or a sequence of floats (list, tuple or 1-D array), one per action dimension; each in
+        ``(log(min_diag), MAX_LOG_DIAG_INIT]``
     :param min_diag: the diagonal floor (already validated)
-    :return: ``log_diag_init`` as a float
+    :param action_dim: the action dimension a sequence must match (``None``: the length is not checked)
+    :return: ``log_diag_init`` as a float, or as a tuple of floats for a sequence
     """
+    if isinstance(log_diag_init, (str, bytes)) or not isinstance(log_diag_init, (Sequence, np.ndarray)):
+        return _validate_one_log_diag_init(log_diag_init, min_diag)
+    values = np.asarray(log_diag_init, dtype=object)
+    if values.ndim != 1 or values.size == 0:
+        raise ValueError(
+            f"log_diag_init must be a float or a non-empty 1-D sequence of floats (one per action dimension), "
+            f"got {log_diag_init!r}"
+        )
+    if action_dim is not None and values.size != action_dim:
+        raise ValueError(
+            f"log_diag_init must have one entry per action dimension (length action_dim={action_dim}), "
+            f"got length {values.size}: {log_diag_init!r}"
+        )
+    out = []
+    for i, value in enumerate(values.tolist()):
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+            raise TypeError(
+                f"log_diag_init[{i}] must be a float, got {type(value).__name__} ({value!r}) in {log_diag_init!r}"
+            )
+        out.append(_validate_one_log_diag_init(float(value), min_diag, f"log_diag_init[{i}]"))
+    return tuple(out)
+
+
+def _validate_one_log_diag_init(log_diag_init: object, min_diag: float, name: str = "log_diag_init") -> float:
     if isinstance(log_diag_init, bool) or not isinstance(log_diag_init, (int, float)):
         raise TypeError(
-            f"log_diag_init must be a float, got {type(log_diag_init).__name__} ({log_diag_init!r})"
+            f"{name} must be a float or a sequence of floats, got {type(log_diag_init).__name__} "
+            f"({log_diag_init!r})"
         )
     low = math.log(min_diag)
     if not math.isfinite(log_diag_init) or not low < log_diag_init <= MAX_LOG_DIAG_INIT:
         raise ValueError(
-            f"log_diag_init must be finite and in (log(min_diag), {MAX_LOG_DIAG_INIT}] = "
+            f"{name} must be finite and in (log(min_diag), {MAX_LOG_DIAG_INIT}] = "
             f"({low:.4g}, {MAX_LOG_DIAG_INIT}] (the initial std exp(log_diag_init) must exceed "
             f"min_diag={min_diag!r}), got {log_diag_init!r}"
         )
@@ -131,30 +163,39 @@ class CholeskyGaussianDistribution(Distribution):
         self._gather_index = index.reshape(-1)
 
     def proba_distribution_net(  # type: ignore[override]
-        self, latent_dim: int, log_diag_init: float = 0.0
+        self, latent_dim: int, log_diag_init: float | Sequence[float] | np.ndarray = 0.0
     ) -> tuple[nn.Linear, nn.Linear]:
         """
         Create the two heads of the distribution.
 
         The ``tril_net`` weight starts at zero and its bias at the inverse-softplus of
         ``exp(log_diag_init) - min_diag`` (diagonal) and 0 (off-diagonal), so the initial distribution has std
-        exactly ``exp(log_diag_init)`` in every dimension and zero correlation, for every state; its gradient
-        with respect to the weight is not zero, so the state dependence is learned from the first update.
+        exactly ``exp(log_diag_init)`` in every dimension (``exp(log_diag_init[i])`` in dimension ``i`` for a
+        sequence) and zero correlation, for every state; its gradient with respect to the weight is not zero,
+        so the state dependence is learned from the first update.
+
+        A per-dimension initial std lets the dimensions explore at different scales, e.g. a wide std on a
+        join/back-off decision and a narrow one on the price (``docs/draco2.md``).
 
         :param latent_dim: dimension of the actor's latent code
-        :param log_diag_init: initial ``log`` of the diagonal of ``L`` (the initial log std)
+        :param log_diag_init: initial ``log`` of the diagonal of ``L`` (the initial log std): a float for every
+            dimension, or a sequence of ``action_dim`` floats, one per dimension
         :return: ``(mean_net, tril_net)``: linear heads with ``action_dim`` and ``n_tril_params`` outputs
         """
         if isinstance(latent_dim, bool) or not isinstance(latent_dim, int) or latent_dim < 1:
             raise ValueError(f"latent_dim must be an int >= 1, got {latent_dim!r}")
-        log_diag_init = validate_log_diag_init(log_diag_init, self.min_diag)
+        checked = validate_log_diag_init(log_diag_init, self.min_diag, self.action_dim)
         mean_net = nn.Linear(latent_dim, self.action_dim)
         tril_net = nn.Linear(latent_dim, self.n_tril_params)
-        raw_diag = inverse_softplus(math.exp(log_diag_init) - self.min_diag)
         with th.no_grad():
             tril_net.weight.zero_()
             tril_net.bias.zero_()
-            tril_net.bias[: self.action_dim] = raw_diag
+            if isinstance(checked, tuple):
+                # Each entry is computed exactly as the float path computes its single value.
+                raw = [inverse_softplus(math.exp(value) - self.min_diag) for value in checked]
+                tril_net.bias[: self.action_dim] = th.tensor(raw, dtype=th.float64).to(tril_net.bias.dtype)
+            else:
+                tril_net.bias[: self.action_dim] = inverse_softplus(math.exp(checked) - self.min_diag)
         return mean_net, tril_net
 
     def tril_from_params(self, tril_params: th.Tensor) -> th.Tensor:

@@ -71,7 +71,7 @@ class FSPMixer:
     :param psi_learning_rate: learning rate of psi's optimiser
     :param psi_optimizer_class: optimiser of psi
     :param psi_optimizer_kwargs: extra optimiser arguments
-    :param psi_log_std_init: initial log std of psi
+    :param psi_log_std_init: initial log std of psi (one float, or one per action dimension)
     :param learn_psi_std: fit psi's std (else it stays at ``exp(psi_log_std_init)``)
     :param save_memory: include the reservoir in ``state_dict()``
     :param seed: seed of psi's initial weights, the choice / psi-noise generator and the memory. None: psi's
@@ -92,7 +92,7 @@ class FSPMixer:
         psi_learning_rate: float = 1e-3,
         psi_optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         psi_optimizer_kwargs: dict[str, Any] | None = None,
-        psi_log_std_init: float = 0.0,
+        psi_log_std_init: float | Sequence[float] = 0.0,
         learn_psi_std: bool = True,
         save_memory: bool = True,
         seed: int | None = None,

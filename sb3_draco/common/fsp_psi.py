@@ -26,7 +26,7 @@ class BehaviourNetwork(nn.Module):
     :param action_dim: size of the action
     :param net_arch: hidden layer sizes of the mean network
     :param activation_fn: activation between hidden layers
-    :param log_std_init: initial log std
+    :param log_std_init: initial log std, one float for every action dimension or one per dimension
     :param learn_std: fit the std (True) or keep it at ``exp(log_std_init)``
     :param log_std_bounds: ``(low, high)`` clamp of the log std
     """
@@ -37,7 +37,7 @@ class BehaviourNetwork(nn.Module):
         action_dim: int,
         net_arch: Sequence[int] = (64, 64),
         activation_fn: type[nn.Module] = nn.ReLU,
-        log_std_init: float = 0.0,
+        log_std_init: float | Sequence[float] = 0.0,
         learn_std: bool = True,
         log_std_bounds: tuple[float, float] = (-5.0, 2.0),
     ) -> None:
@@ -50,7 +50,13 @@ class BehaviourNetwork(nn.Module):
         low, high = float(log_std_bounds[0]), float(log_std_bounds[1])
         if not (math.isfinite(low) and math.isfinite(high) and low < high):
             raise ValueError(f"log_std_bounds must be finite with low < high, got {log_std_bounds!r}")
-        if not (low <= float(log_std_init) <= high):
+        init = np.asarray(log_std_init, dtype=np.float64)
+        if init.ndim > 1 or (init.ndim == 1 and init.shape[0] != action_dim):
+            raise ValueError(
+                f"log_std_init must be a float or one float per action dimension (length action_dim={action_dim}), "
+                f"got {log_std_init!r}"
+            )
+        if not bool(np.all((low <= init) & (init <= high))):
             raise ValueError(
                 f"log_std_init must lie in log_std_bounds={log_std_bounds}, got {log_std_init!r}"
             )
@@ -65,7 +71,11 @@ class BehaviourNetwork(nn.Module):
             last = int(hidden)
         layers.append(nn.Linear(last, self.action_dim))
         self.mean_net = nn.Sequential(*layers)
-        log_std = th.full((self.action_dim,), float(log_std_init))
+        log_std = (
+            th.full((self.action_dim,), float(init))
+            if init.ndim == 0
+            else th.as_tensor(init, dtype=th.float32).clone()
+        )
         if self.learn_std:
             self.log_std = nn.Parameter(log_std)
         else:

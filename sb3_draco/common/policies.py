@@ -1,5 +1,6 @@
 """Actor-critic policy whose action distribution is the full-covariance (Cholesky) Gaussian."""
 
+from collections.abc import Sequence
 from functools import partial
 from typing import Any
 
@@ -54,8 +55,10 @@ class CholeskyActorCriticPolicy(ActorCriticPolicy):
     :param normalize_images: Whether to normalize images or not, dividing by 255.0 (True by default)
     :param optimizer_class: The optimizer to use, ``th.optim.Adam`` by default
     :param optimizer_kwargs: Additional keyword arguments, excluding the learning rate, to pass to the optimizer
-    :param log_diag_init: Initial log of the diagonal of ``L``: the initial std of every action dimension is
-        ``exp(log_diag_init)`` (and the initial correlation is 0); in ``(log(min_diag), 20]``
+    :param log_diag_init: Initial log of the diagonal of ``L``: a float, the initial std of every action
+        dimension is ``exp(log_diag_init)``; or a sequence of floats, one per action dimension (in the order of
+        the action vector), the initial std of dimension ``i`` is ``exp(log_diag_init[i])``. The initial
+        correlation is 0. Each value in ``(log(min_diag), 20]``; a sequence is stored as a tuple
     :param min_diag: Floor added to the diagonal of ``L`` (> 0)
     """
 
@@ -80,7 +83,7 @@ class CholeskyActorCriticPolicy(ActorCriticPolicy):
         normalize_images: bool = True,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
-        log_diag_init: float = 0.0,
+        log_diag_init: float | Sequence[float] = 0.0,
         min_diag: float = 1e-4,
     ) -> None:
         if not isinstance(action_space, spaces.Box):
@@ -104,7 +107,9 @@ class CholeskyActorCriticPolicy(ActorCriticPolicy):
             )
         # Set before super().__init__(), which calls self._build().
         self.min_diag = validate_min_diag(min_diag)
-        self.log_diag_init = validate_log_diag_init(log_diag_init, self.min_diag)
+        self.log_diag_init: float | tuple[float, ...] = validate_log_diag_init(
+            log_diag_init, self.min_diag, get_action_dim(action_space)
+        )
         super().__init__(
             observation_space,
             action_space,

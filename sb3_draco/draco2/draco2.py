@@ -516,9 +516,11 @@ class DRACO2(OnPolicyAlgorithm):
         if self.fsp:
             fsp_kwargs = dict(self.fsp_kwargs)
             # psi starts with the actor's initial spread, so early psi samples do not explode out of the Box.
-            fsp_kwargs.setdefault(
-                "psi_log_std_init", float(np.clip(getattr(self.policy, "log_diag_init", 0.0), -5, 2))
-            )
+            if "psi_log_std_init" not in fsp_kwargs:
+                init = np.clip(
+                    np.asarray(getattr(self.policy, "log_diag_init", 0.0), dtype=np.float64), -5, 2
+                )
+                fsp_kwargs["psi_log_std_init"] = float(init) if init.ndim == 0 else tuple(init.tolist())
             self.fsp_mixer = FSPMixer(
                 obs_shape,
                 action_dim,

@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import torch as th
@@ -50,7 +51,7 @@ class DracoPolicy(CholeskyActorCriticPolicy):
     :param normalize_images: Unused for non-image observations
     :param optimizer_class: Optimizer class (Adam by default)
     :param optimizer_kwargs: Optimizer keyword arguments
-    :param log_diag_init: Initial log std of every action dimension
+    :param log_diag_init: Initial log std of every action dimension (one float) or of each (one per dimension)
     :param min_diag: Floor of the diagonal of ``L``
     """
 
@@ -73,7 +74,7 @@ class DracoPolicy(CholeskyActorCriticPolicy):
         normalize_images: bool = True,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
-        log_diag_init: float = 0.0,
+        log_diag_init: float | Sequence[float] = 0.0,
         min_diag: float = 1e-4,
     ) -> None:
         super().__init__(
