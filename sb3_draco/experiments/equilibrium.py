@@ -9,8 +9,9 @@ Bayes-Nash equilibrium (BNE).
   0.6656`` (G11', ``equilibria.entry_cutoff``), then bid ``v + c`` (truthful in the effective value ``v + c``,
   the dominant bid once a loser pays ``c``). The learner's best response is that same strategy.
 
-B8 (self-play of 6 learners) is run by the population runner; B10 (budget pacing) needs an engine option that
-does not exist yet (a spend budget in textbook mode, see ``docs/equilibrium.md``).
+B8 (self-play of 6 learners, a diagnostic) is :mod:`sb3_draco.experiments.selfplay` (it trains with the population
+runner); B10 (budget pacing) needs an engine option that does not exist yet (a spend budget in textbook mode, see
+``docs/equilibrium.md``).
 
 Evaluation (:func:`evaluate_policy`): the deterministic policy plays ``n_eval`` fresh decisions against the same
 opponents through the real view; the engine's private values and effective prices of those decisions give the
@@ -273,7 +274,10 @@ EQUILIBRIUM_CHECKS: dict[str, EquilibriumCheck] = _build_checks()
 
 #: Anchors of the same family that this module does not run, and why.
 SKIPPED_CHECKS: dict[str, str] = {
-    "B8": "self-play of 6 learners: run with the population runner (sb3_draco.population), not here",
+    "B8": (
+        "self-play population of 6 learners: run by sb3_draco.experiments.selfplay.run_selfplay_check "
+        "(sb3-draco equilibrium --check B8), not by this single-learner runner"
+    ),
     "B10": (
         "budget pacing: the engine has no spend budget in textbook mode (the reserve books the quasi-linear "
         "payoff v - p, not the payments), so there is no budget constraint to pace against"
@@ -962,14 +966,18 @@ _TABLE_COLUMNS = (
 )
 
 
-def write_equilibrium_report(results: Sequence[EquilibriumResult], out_dir: str | Path) -> Path:
+def write_equilibrium_report(
+    results: Sequence[EquilibriumResult], out_dir: str | Path, selfplay: Sequence[Any] = ()
+) -> Path:
     """
     Write ``equilibrium.csv`` (every metric), ``equilibrium.md`` (a table per check with the criteria) and
     ``bid_functions_<check>.png`` (learned bid functions vs the BNE, one panel per algorithm, one line per
-    seed).
+    seed); with ``selfplay`` also B8's section, ``selfplay.csv``, ``selfplay_summary.csv`` and
+    ``bid_functions_B8.png`` (:func:`sb3_draco.experiments.selfplay.write_selfplay_section`).
 
-    :param results: results of :func:`run_equilibrium_check`
+    :param results: results of :func:`run_equilibrium_check` (may be empty when ``selfplay`` is not)
     :param out_dir: folder (created)
+    :param selfplay: results of :func:`sb3_draco.experiments.selfplay.run_selfplay_check`
     :return: the path of the Markdown report
     """
     import csv
@@ -979,18 +987,19 @@ def write_equilibrium_report(results: Sequence[EquilibriumResult], out_dir: str 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    if not results:
-        raise ValueError("write_equilibrium_report: results is empty")
+    if not results and not selfplay:
+        raise ValueError("write_equilibrium_report: results and selfplay are empty")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rows = [r.row() for r in results]
     fields: list[str] = []
     for row in rows:
         fields.extend(k for k in row if k not in fields)
-    with (out / "equilibrium.csv").open("w", newline="", encoding="utf-8") as fh:
-        writer = csv.DictWriter(fh, fieldnames=fields, restval="")
-        writer.writeheader()
-        writer.writerows(rows)
+    if rows:
+        with (out / "equilibrium.csv").open("w", newline="", encoding="utf-8") as fh:
+            writer = csv.DictWriter(fh, fieldnames=fields, restval="")
+            writer.writeheader()
+            writer.writerows(rows)
 
     lines = ["# Equilibrium checks", ""]
     for name in dict.fromkeys(r.check for r in results):
@@ -1012,6 +1021,10 @@ def write_equilibrium_report(results: Sequence[EquilibriumResult], out_dir: str 
         png = f"bid_functions_{name}.png"
         _plot_check(plt, chk, mine, out / png)
         lines += ["", f"![learned bid functions vs the BNE]({png})", ""]
+    if selfplay:
+        from sb3_draco.experiments.selfplay import write_selfplay_section
+
+        lines += write_selfplay_section(selfplay, out, plt)
     md = out / "equilibrium.md"
     md.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return md
