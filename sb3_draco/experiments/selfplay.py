@@ -60,6 +60,7 @@ from sb3_draco.experiments.equilibrium import (
     EQUILIBRIUM_CHECKS,
     _curve,
     _describe,
+    _Progress,
     bid_utility,
     bne_utility,
     canonical_algo,
@@ -215,18 +216,6 @@ class _CentreAtStart(BaseCallback):
         centre_gaussian_actions(self.model)
 
     def _on_step(self) -> bool:
-        return True
-
-
-class _Progress(BaseCallback):
-    """Reports the learner's decisions done to ``report(done)``."""
-
-    def __init__(self, report: Callable[[int], None]) -> None:
-        super().__init__()
-        self._report = report
-
-    def _on_step(self) -> bool:
-        self._report(self.num_timesteps)
         return True
 
 
