@@ -21,6 +21,7 @@ from sb3_draco.envs.observation import FEATURE_INDEX
 from sb3_draco.experiments.equilibrium import (
     CHECK_HYPERPARAMS,
     EQUILIBRIUM_CHECKS,
+    INITIAL_LOG_STD,
     BNEViewPolicy,
     CentredActions,
     EquilibriumResult,
@@ -30,6 +31,7 @@ from sb3_draco.experiments.equilibrium import (
     evaluate_policy,
     make_check_env,
     run_equilibrium_check,
+    set_initial_log_std,
     write_equilibrium_report,
 )
 from sb3_draco.experiments.equilibrium_cli import (
@@ -37,6 +39,7 @@ from sb3_draco.experiments.equilibrium_cli import (
     parse_seeds,
     run_equilibrium_cli,
 )
+from sb3_draco.population.learners import build_learner
 
 FP_SLOPE = 5 / 6
 
@@ -147,6 +150,56 @@ def test_closed_form_utility_matches_the_engine(check: str, k: float | None) -> 
     policy = BNEViewPolicy(check) if k is None else ShadingPolicy(check, k)
     ev = evaluate_policy(check, policy, n_decisions=30_000, seed=7, n_games=200)
     assert abs(ev.u_engine - ev.u_policy) < 4 * ev.u_engine_se
+
+
+def test_b9_view_starts_the_price_at_the_mean_equilibrium_shading() -> None:
+    # B9's view has shading_max 2.25: the Box centre a = 0.5 bids 1.125 v (the mean of (v + c) / v over the
+    # entrants' values [v*, 1] is 1.12), and the game itself is unchanged (the engine's effective price)
+    chk = EQUILIBRIUM_CHECKS["B9"]
+    assert chk.shading_max == 2.25 and EQUILIBRIUM_CHECKS["B7"].shading_max is None
+    env = make_check_env("B9", n_envs=4, seed=3)
+    obs = env.reset()
+    for _ in range(3):
+        v = obs[:, FEATURE_INDEX["private_value"]].astype(np.float64) * chk.config.value_high
+        obs, _, _, infos = env.step(np.array([[1.0, 0.5]] * 4, dtype=np.float32))
+        for value, info in zip(v, infos):
+            assert info["value"] == pytest.approx(value, abs=1e-6)
+            assert info["price"] == pytest.approx(min(1.125 * value, chk.config.max_price), abs=1e-6)
+    # the BNE policy maps through the same view: a = (v + c) / (2.25 v) for entrants
+    v = np.array([0.7, 0.9])
+    obs = np.zeros((2, len(FEATURE_INDEX)), dtype=np.float32)
+    obs[:, FEATURE_INDEX["private_value"]] = v
+    action, _ = BNEViewPolicy("B9").predict(obs)
+    np.testing.assert_allclose(action[:, 1], (v + 0.1) / (2.25 * v), atol=1e-6)
+
+
+def test_initial_log_std_sets_one_value_per_action_dimension() -> None:
+    model = build_learner("ppo", make_check_env("B9", n_envs=2, seed=0, centred_actions=True), {}, seed=0)
+    set_initial_log_std(model, [0.0, -3.0])
+    np.testing.assert_allclose(model.policy.log_std.detach().numpy(), [0.0, -3.0])
+    assert any(model.policy.log_std is p for g in model.policy.optimizer.param_groups for p in g["params"])
+    set_initial_log_std(model, -1.5)
+    np.testing.assert_allclose(model.policy.log_std.detach().numpy(), [-1.5, -1.5])
+    for bad in ([0.0], [0.0, -1.0, -2.0], [0.0, math.nan], "x"):
+        with pytest.raises(ValueError, match="initial_log_std"):
+            set_initial_log_std(model, bad)  # type: ignore[arg-type]
+    flat = {"policy_kwargs": {"features_extractor_kwargs": {"filter_widths": (1,)}}}
+    draco = build_learner("sht", make_check_env("B9", n_envs=2, seed=0), flat, seed=0)
+    with pytest.raises(ValueError, match="log_diag_init"):
+        set_initial_log_std(draco, [0.0, -3.0])
+
+
+def test_initial_log_std_is_applied_by_the_runner() -> None:
+    # the key is handled by run_equilibrium_check (SB3's PPO would refuse it), reported with the run, and a bad
+    # value is refused before training
+    r = run_equilibrium_check(
+        "B9", "ppo", steps=64, seed=0, n_envs=2, n_eval=50, hyperparams={INITIAL_LOG_STD: [0.5, -2.0]}
+    )
+    assert r.hyperparams[INITIAL_LOG_STD] == [0.5, -2.0]
+    with pytest.raises(ValueError, match="initial_log_std"):
+        run_equilibrium_check("B9", "ppo", steps=64, seed=0, n_envs=2, hyperparams={INITIAL_LOG_STD: [1.0]})
+    with pytest.raises(ValueError, match="log_diag_init"):
+        run_equilibrium_check("B9", "sht", steps=64, seed=0, n_envs=2, hyperparams={INITIAL_LOG_STD: -1.0})
 
 
 def test_centred_actions_map_to_the_view_box() -> None:
@@ -304,9 +357,12 @@ def test_learner_reaches_the_equilibrium(check: str, algo: str) -> None:
     _assert_passes(run_equilibrium_check(check, algo, steps=100_000, seed=0))
 
 
-B9_MEASURED = {
-    "draco2-sht": "stops joining within ~10k steps and never joins again (entry rate 0, eps_rel 1.0)",
-    "ppo": "join threshold 0.802 (target 0.666 +- 0.05), eps_rel 0.249",
+# B9 with the calibrated settings, 200k steps, seed 0 (docs/equilibrium.md, "B9"): PPO passes (seeds 0-2);
+# DRACO2-SHT's join decision collapses (its mean alpha falls below 0.5 for every value before it learns the value
+# dependence), so it is an expected failure with the measured numbers as the reason.
+B9_XFAIL = {
+    "draco2-sht": "stops joining within ~20k steps and never joins again (entry rate 0, eps_rel 1.0); passes "
+    "seed 1 only",
 }
 
 
@@ -314,15 +370,18 @@ B9_MEASURED = {
 @pytest.mark.parametrize(
     "algo",
     [
-        pytest.param(
-            algo,
-            marks=pytest.mark.xfail(
-                strict=False,
-                reason=f"B9 not reached with the calibrated settings, 200k steps, seed 0: {algo} {why} "
-                "(docs/equilibrium.md, 'B9')",
-            ),
-        )
-        for algo, why in B9_MEASURED.items()
+        pytest.param("ppo"),
+        *(
+            pytest.param(
+                algo,
+                marks=pytest.mark.xfail(
+                    strict=False,
+                    reason=f"B9 not reached with the calibrated settings, 200k steps, seed 0: {algo} {why} "
+                    "(docs/equilibrium.md, 'B9')",
+                ),
+            )
+            for algo, why in B9_XFAIL.items()
+        ),
     ],
 )
 def test_learner_finds_the_entry_cutoff(algo: str) -> None:

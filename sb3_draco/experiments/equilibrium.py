@@ -7,7 +7,9 @@ Bayes-Nash equilibrium (BNE).
 * **B9**: second price with a cost ``c = 0.1`` paid by every losing entrant (the engine's ``joining_cost``) and
   a join (backoff) decision; the 5 bots play the symmetric equilibrium: enter iff ``v >= v*`` with ``v* =
   0.6656`` (G11', ``equilibria.entry_cutoff``), then bid ``v + c`` (truthful in the effective value ``v + c``,
-  the dominant bid once a loser pays ``c``). The learner's best response is that same strategy.
+  the dominant bid once a loser pays ``c``). The learner's best response is that same strategy. B9's view has
+  ``shading_max = 2.25`` (:attr:`EquilibriumCheck.shading_max`), so the policy's initial price mean bids
+  ``1.125 v``, near ``v + c``, instead of ``0.75 v``, below every entrant's bid.
 
 B8 (self-play of 6 learners, a diagnostic) is :mod:`sb3_draco.experiments.selfplay` (it trains with the population
 runner); B10 (budget pacing) needs an engine option that does not exist yet (a spend budget in textbook mode, see
@@ -33,6 +35,7 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
@@ -56,6 +59,7 @@ from sb3_draco.population.learners import ALIASES, algorithm_entry, build_learne
 __all__ = [
     "CHECK_HYPERPARAMS",
     "EQUILIBRIUM_CHECKS",
+    "INITIAL_LOG_STD",
     "SKIPPED_CHECKS",
     "BNEViewPolicy",
     "CentredActions",
@@ -70,6 +74,7 @@ __all__ = [
     "get_check",
     "make_check_env",
     "run_equilibrium_check",
+    "set_initial_log_std",
     "write_equilibrium_report",
 ]
 
@@ -164,6 +169,9 @@ class EquilibriumCheck:
     :param l2_max: upper bound of the L2 distance to the BNE (``None``: reported only)
     :param target_join_threshold: BNE entry cutoff (``None``: no join decision)
     :param join_tol: absolute tolerance on the learned join threshold
+    :param shading_max: largest shading factor of the learner's view (``price = a * shading_max * v``;
+        ``None``: the view's default 1.5). A view setting only: the game, the opponents and the criteria do not
+        depend on it; it places the policy's initial mean ``a = 0.5`` at the bid ``shading_max / 2 * v``
     """
 
     name: str
@@ -179,6 +187,7 @@ class EquilibriumCheck:
     l2_max: float | None = None
     target_join_threshold: float | None = None
     join_tol: float | None = None
+    shading_max: float | None = None
 
     @property
     def tolerances(self) -> dict[str, Any]:
@@ -230,6 +239,12 @@ def _build_checks() -> dict[str, EquilibriumCheck]:
         n, joining_cost=cost, backoff_threshold=0.5, max_backoff_duration=1, max_price=1.0 + cost
     )
     cutoff = entry_cutoff(b9)
+    # B9's view: the equilibrium bid v + c is a shading (v + c) / v of 1.10 to 1.15 for the entrants (mean 1.12
+    # over [v*, 1]), above the view's default range centre 0.75. With shading_max 2.25 the Box centre a = 0.5,
+    # where every policy's mean starts, bids 1.125 v: the learner starts with a sensible bid and learns the join
+    # decision, instead of bidding 0.75 v, below every entrant (v* + c = 0.766), where joining wins only when
+    # alone and the price gets no gradient (docs/equilibrium.md, "B9"). The game and the criterion do not change.
+    b9_shading_max = 2.25
     return {
         "B6": EquilibriumCheck(
             name="B6",
@@ -265,6 +280,7 @@ def _build_checks() -> dict[str, EquilibriumCheck]:
             default_steps=200_000,
             target_join_threshold=cutoff,
             join_tol=0.05,
+            shading_max=b9_shading_max,
         ),
     }
 
@@ -319,6 +335,11 @@ def canonical_algo(algo: str) -> str:
 # hyperparameters
 # ----------------------------------------------------------------------------------------------------------
 
+#: Hyperparameter key handled by :func:`run_equilibrium_check` itself (not passed to the learner): the initial
+#: log std of a stock SB3 Gaussian policy, one float or one per action dimension (:func:`set_initial_log_std`).
+INITIAL_LOG_STD = "initial_log_std"
+
+
 # DRACO2 on one-shot auctions against fixed opponents (docs/draco2.md, "What it took", and
 # tests/test_draco2_learning.py): a small initial std (log_diag_init=-2, std 0.135 in the Box) because the FP
 # payoff punishes exploration and the SP payoff is flat far from the optimum; the paper's one-step TD error;
@@ -349,14 +370,6 @@ _PPO_BASE: dict[str, Any] = {
     "policy_kwargs": {"log_std_init": -2.0},
 }
 
-# B9 uses the same settings, and they do NOT pass it (docs/equilibrium.md, "B9"): DRACO2 stops joining within
-# ~10k steps (averaged over U[0, 1] values joining loses, and at the start its gain is nearly uncorrelated with
-# v, E[gain * v] ~ 0 because the cutoff is ~2/3, so the network lowers alpha for every value before it learns the
-# value dependence); PPO keeps joining but settles at a threshold of ~0.80-0.85, where the cost of its own bid
-# exploration (~f * sigma^2 / 2 for a bid noise sigma) outweighs the small gain of joining, 0.13 (v - v*).
-# Wider or narrower exploration, an entropy bonus, a constant learning rate, no FSP and a lower backoff
-# threshold (joining first) were tried and made it no better.
-
 #: ``(check, algo) -> hyperparameters`` used by default (see the comments above and ``docs/equilibrium.md``
 #: for the measured numbers); merged over the registry's defaults.
 CHECK_HYPERPARAMS: dict[tuple[str, str], dict[str, Any]] = {
@@ -381,6 +394,28 @@ CHECK_HYPERPARAMS.update(
         for v in ("sht", "cur", "dra")
     }
 )
+# B9 (entry cutoff) with PPO, on the view of shading_max 2.25 (the price mean starts at 1.125 v, near the
+# equilibrium bid v + c; see _build_checks): a narrow price std and a wide alpha std, per dimension
+# (INITIAL_LOG_STD, (0, -3) in PPO's centred [-1, 1] Box, i.e. 0.5 and 0.025 in the view's [0, 1] Box: a bid
+# noise of ~0.045 in money at v ~ 0.8, whose cost f sigma^2 / 2 ~ 1e-3 per joined auction no longer outweighs the
+# join gain 0.13 (v - v*) near the cutoff), and 4x larger rollouts and minibatches (n_steps 512 x 8 games, batch
+# 1024). With B7's n_steps 128 / batch 256 the price gradient, tiny next to the join decision's, is mostly noise:
+# the bid mean drifted away from v + c (L2 0.014 -> 0.05) and the threshold with it (0.68 at 40k steps, 0.72 at
+# 200k); with the larger batches it stays at v + c (L2 0.012-0.023) and the threshold at 0.652-0.668 on seeds 0-2
+# (docs/equilibrium.md, "B9").
+# B9 with DRACO2 keeps B7's settings and does NOT pass on seed 0: its mean alpha falls below the threshold 0.5
+# for every value within ~20k steps, before the network learns that joining should depend on the value (averaged
+# over U[0, 1] values joining loses, E[U_join] = -0.011 per decision, as much as the value-weighted part that would
+# tilt alpha, E[U_join (v - 1/2)] = 0.015), and the deterministic policy then never joins. Per-dimension initial
+# std, larger or smaller learning rates, no FSP, separate actor/critic extractors and more epochs per rollout
+# (which diverges) were measured and do not fix it (docs/draco2.md, "B9 with the price starting at the
+# equilibrium bid").
+CHECK_HYPERPARAMS[("B9", "ppo")] = {
+    **_PPO_BASE,
+    "n_steps": 512,
+    "batch_size": 1024,
+    INITIAL_LOG_STD: (0.0, -3.0),
+}
 
 
 def _describe(value: Any) -> Any:
@@ -473,7 +508,10 @@ class BNEViewPolicy:
     def __init__(self, check: str | EquilibriumCheck) -> None:
         self.check = get_check(check)
         self.action_map = ActionMap(
-            self.check.config, action_mode="shading", backoff=self.check.backoff_action
+            self.check.config,
+            action_mode="shading",
+            backoff=self.check.backoff_action,
+            shading_max=self.check.shading_max,
         )
 
     def predict(
@@ -644,6 +682,7 @@ def make_check_env(
         action_mode="shading",
         backoff_action=chk.backoff_action,
         seed=seed,
+        shading_max=chk.shading_max,
     )
     return CentredActions(env) if centred_actions else env
 
@@ -836,6 +875,40 @@ class _Progress(BaseCallback):
         return True
 
 
+def set_initial_log_std(model: BaseAlgorithm, log_std: float | Sequence[float]) -> None:
+    """
+    Set the initial log std of a stock SB3 Gaussian policy per action dimension (SB3's ``log_std_init`` takes
+    one value for all dimensions). Call it after construction, before training: it overwrites the parameter in
+    place, so the optimiser keeps stepping the same tensor. The values are in the policy's own action space
+    (through :class:`CentredActions`, a std ``s`` there is ``s / 2`` in the view's ``[0, 1]`` Box).
+
+    :param model: an SB3 model whose policy has a state-independent ``log_std`` parameter (PPO, A2C); DRACO2 has
+        none, it takes ``policy_kwargs={"log_diag_init": (...)}``
+    :param log_std: one float for every action dimension, or one per dimension
+    """
+    param = getattr(getattr(model, "policy", None), "log_std", None)
+    if not isinstance(param, th.nn.Parameter):
+        raise ValueError(
+            f"{INITIAL_LOG_STD}={log_std!r} is invalid for {type(model).__name__}: its policy has no log_std "
+            "parameter (only stock SB3 Gaussian policies, e.g. PPO; DRACO2 takes policy_kwargs={'log_diag_init': "
+            "...})"
+        )
+    try:
+        init = np.asarray(log_std, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"{INITIAL_LOG_STD}={log_std!r} is invalid: must be a float or a sequence of floats"
+        ) from None
+    shape = tuple(param.shape)
+    if init.ndim > 1 or (init.ndim == 1 and init.shape != shape) or not np.isfinite(init).all():
+        raise ValueError(
+            f"{INITIAL_LOG_STD}={log_std!r} is invalid: must be one finite float or {shape[0]} (one per action "
+            "dimension)"
+        )
+    with th.no_grad():
+        param.copy_(th.as_tensor(np.broadcast_to(init, shape).copy(), dtype=param.dtype))
+
+
 def _check_int(name: str, value: Any, low: int) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
         raise ValueError(f"{name}={value!r} is invalid: must be an integer >= {low}")
@@ -865,7 +938,9 @@ def run_equilibrium_check(
     :param steps: training steps (learner decisions over all games, >= 1)
     :param seed: seed of the learner and of the training games (>= 0)
     :param n_envs: parallel training games (>= 1)
-    :param hyperparams: extra constructor arguments, on top of :data:`CHECK_HYPERPARAMS` (if ``tuned``)
+    :param hyperparams: extra constructor arguments, on top of :data:`CHECK_HYPERPARAMS` (if ``tuned``); the key
+        :data:`INITIAL_LOG_STD` is not passed to the learner but applied after construction
+        (:func:`set_initial_log_std`)
     :param tuned: start from :data:`CHECK_HYPERPARAMS` (False: the registry's defaults, for comparison)
     :param n_eval: evaluation decisions (>= 2)
     :param eval_seed: seed of the evaluation games (fixed across runs: common random numbers)
@@ -888,9 +963,13 @@ def run_equilibrium_check(
     params.setdefault("device", "cpu")
     if centred_actions is None:
         centred_actions = not name.startswith("draco2-")
+    learner_params = dict(params)
+    initial_log_std = learner_params.pop(INITIAL_LOG_STD, None)
     start = time.perf_counter()
     env = make_check_env(chk, n_envs=n_envs, seed=seed, centred_actions=centred_actions)
-    model: BaseAlgorithm = build_learner(name, env, params, seed=seed)
+    model: BaseAlgorithm = build_learner(name, env, learner_params, seed=seed)
+    if initial_log_std is not None:
+        set_initial_log_std(model, initial_log_std)
     callback = None if on_step is None else _Progress(on_step)
     model.learn(steps, callback=callback)
     trained = time.perf_counter()
