@@ -24,7 +24,7 @@ more runnable processes than cores it leaves out the waits for a core (it still 
 bandwidth shared with the others).
 
 Usage: ``python benchmarks/env_step.py [--repeats 9] [--scale 1.0] [--quick] [--compare REF] [--instructions]
-[--clock wall|cpu]``
+[--instructions-only] [--clock wall|cpu]``
 """
 
 from __future__ import annotations
@@ -322,10 +322,18 @@ def main(argv: list[str] | None = None) -> int:
         default="wall",
         help="wall time, or this thread's CPU time (less sensitive to other processes waiting for the cores)",
     )
+    parser.add_argument(
+        "--instructions-only",
+        action="store_true",
+        help="only count instructions per step (valgrind; no timing, a few minutes on a loaded machine)",
+    )
     parser.add_argument("--workload", metavar="SPEC", help=argparse.SUPPRESS)  # internal: the callgrind run
     args = parser.parse_args(argv)
     if args.workload:
         run_workload(args.workload, args.compare)
+        return 0
+    if args.instructions_only:
+        print_instructions(args.compare)
         return 0
     if args.repeats < 1 or not args.scale > 0:
         parser.error("--repeats must be >= 1 and --scale > 0")

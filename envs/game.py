@@ -20,9 +20,14 @@ no backoff, a reserve cap that cannot bind). Two vectorised steps share the stat
   one 2-D matrix product with the one-hot best rows (the diagonal blocks of a block-diagonal matrix), the bid and
   occupied counts from one product with ones; the observation is one product of the feature rows of the money
   buffer (reserve, payoff since the last decision, occupied flags, market memory, steps left are rows of it) with
-  the scales; cheap call forms throughout (the clip ufunc, ``fmin``/``fmax`` where they equal ``minimum``/
-  ``maximum``, 0-d operands instead of Python floats, the C functions behind ``np.dot``/``np.vdot``/
-  ``np.putmask`` without their dispatcher, ``putmask`` instead of masked ufuncs, no module attribute lookups);
+  the scales. Every ufunc call is made a plain one where the layout allows (operands of one shape, contiguous,
+  or 0-d: no broadcasting iterator, which costs two to three plain calls): the actions are clipped in their own
+  layout and copied seat-major in one assignment, one game reduces its best score into a 0-d buffer, money rows
+  are added one by one; a winner in every game writes the gather straight into the market memory; the result's
+  dict is a copy of a template (a dict display of 18 fields costs as much as two numpy calls); cheap call forms
+  throughout (the clip ufunc, ``fmin``/``fmax`` where they equal ``minimum``/``maximum``, 0-d operands instead
+  of Python floats, the C functions behind ``np.dot``/``np.vdot``/``np.putmask`` without their dispatcher,
+  ``putmask`` instead of masked ufuncs, the score ufunc with its arguments bound, no module attribute lookups);
 * many games (:meth:`AuctionGame._step_paper`): the memory traffic counts. The winner's bookkeeping, sparse
   backoffs and bankruptcies go through flat indices (one winner per game, few seats) instead of products over
   every seat, masks are applied branch-free (data-dependent branches of ``np.where``/``copyto(where=)`` cost
@@ -47,6 +52,7 @@ import numpy as np
 from sb3_draco.envs.config import AuctionConfig
 from sb3_draco.envs.mechanisms import (
     SCORING_RULES,
+    bind_score_into,
     critical_payment,
     resolve_scoring,
     score_into,
@@ -90,6 +96,9 @@ try:
 except ImportError:  # pragma: no cover - other numpy layouts
     _dot, _putmask, _vdot = np.dot, np.putmask, np.vdot
 _F64 = np.dtype(np.float64)
+_F32, _I64 = np.dtype(np.float32), np.dtype(np.int64)  # dtype instances: cheaper astype arguments than types
+# The seat columns of a (n_games, 1 + n_bidders) array (the sentinel is column 0), as a constant index.
+_SEATS = (slice(None), slice(1, None))
 
 # Bound once: module attribute lookups cost a measurable share of a few-games step.
 _add, _subtract, _multiply = np.add, np.subtract, np.multiply
@@ -490,7 +499,11 @@ class AuctionGame:
         # The gather's output (few games), reused: rows price, duration, index[, value] of each game's winner.
         self._w_out = np.zeros((rows - 1, B))
         self._w_rows = tuple(self._w_out)
-        self._w_pd = self._w_out[0:2]  # price and duration: the market memory
+        # Few games: the market memory (active bids, occupied seats, last price, last duration) followed by the
+        # gather's index and value rows, so that a gather with a winner in every game writes the memory directly.
+        self._game_w = np.zeros((rows + 1, B if self._fast else 0))
+        self._w_game = self._game_w[2:]
+        self._w_game_rows = tuple(self._w_game)
         self._row_offsets = np.arange(n + 1, dtype=np.float64) * B  # flat index of row r, game b: r * B + b
         self._cols_f = np.arange(B, dtype=np.float64)
         self._nan_if_none = np.zeros(n + 1)  # indexed by the winner: NaN at -1 (no winner), else 0
@@ -520,6 +533,14 @@ class AuctionGame:
         self._masked_x[0] = _SENTINEL
         self._masked_seats = self._masked_x[1:]
         self._masked_flat = self._masked_x.reshape(-1)
+        # Few games: the best score of each game, reduced into a persistent buffer. One game reduces the flat seat
+        # vector into a 0-d view, so that the one-hot comparison with it is a plain call (no broadcasting).
+        best_out = np.empty((B, 1))
+        if B == 1:
+            self._best_args: tuple[Any, ...] = (self._masked_flat, 0, None, best_out.reshape(()))
+        else:
+            self._best_args = (self._masked_x.T, 1, None, best_out, True)
+        self._best = self._best_args[3]
         self._reserve_price = cfg.reserve_price
         if cfg.reserve_price is not None:
             self._alone_price = float(cfg.reserve_price)
@@ -576,6 +597,20 @@ class AuctionGame:
             self._c_false_b,
             self._c_nan_b,
         )
+        # The result fields of a step without bankruptcy or game end (the others are set by every step), and the
+        # private values of paper mode.
+        self._res_quiet: dict[str, np.ndarray | None] = dict.fromkeys(STEP_RESULT_FIELDS)
+        c_zero_t, c_false_t, c_nan_t = self._quiet[0:3]
+        self._res_quiet.update(
+            refill=c_zero_t,
+            bankrupt=c_false_t,
+            game_over=c_false_t,
+            game_payoff=c_nan_t,
+            extrinsic=c_nan_t,
+            game_end=self._c_false_b,
+            jain=self._c_nan_b,
+            values=c_nan_t,
+        )
         self._tmp = np.empty((n, B))
         self._obs_shape = (N_FEATURES, n, B)
         # Observation rows that never change: [own cost, n_bidders], the private value in paper mode, the
@@ -598,7 +633,15 @@ class AuctionGame:
         hi_f[0], hi_f[1] = np.inf, cfg.max_price
         if k == 3:
             hi_f[2] = float(cfg.max_duration)
-        self._fast_bounds = (lo_f, hi_f, hi_f[1])
+        # The clip runs in the actions' own layout (B, n, 3), where every operand is contiguous and of one shape:
+        # one plain pass (the transposing read with broadcast bounds costs three plain calls on few games); one
+        # assignment then writes the read columns seat-major. An unread duration column is clipped but not copied.
+        B_fast = B if self._fast else 0  # the many-games step does not use them
+        lo_a, hi_a = np.empty((B_fast, n, 3)), np.empty((B_fast, n, 3))
+        lo_a[...] = [-np.inf, cfg.min_price, 1.0]
+        hi_a[...] = [np.inf, cfg.max_price, float(cfg.max_duration) if k == 3 else np.inf]
+        clipped = np.empty((B_fast, n, 3))
+        self._fast_bounds = (lo_f, hi_f, lo_a, hi_a, clipped, clipped.T[:k])
         self._zero_price_floor = cfg.min_price == 0.0 and math.copysign(1.0, cfg.min_price) > 0
         self._negative_zero_floor = cfg.min_price == 0.0 and not self._zero_price_floor
         self._fast_views = (
@@ -613,6 +656,9 @@ class AuctionGame:
             self._tmp.T,
             self._bo_c.T,
             self._wt[:, :, None],
+        )
+        self._score_fast = bind_score_into(
+            self._rule, cfg.forward, cfg.min_price, self._price.T, self._dur.T, self._masked_seats.T
         )
 
     def _init_state(self) -> None:
@@ -658,6 +704,7 @@ class AuctionGame:
         self._acc_reserve_flat = (acc[0, 0].reshape(-1), acc[1, 0].reshape(-1))
         self._acc_views = (acc[0], acc[1])
         self._acc_rows = ((acc[0, 0], acc[0, 1], acc[0, 0:2]), (acc[1, 0], acc[1, 1], acc[1, 0:2]))
+        self._acc_rows_t = (acc[0, 0].T, acc[1, 0].T)  # reserves, (n_games, n_bidders)
         self._r_min = float(
             cfg.initial_reserve
         )  # smallest reserve (the price cap cannot bind above max_price)
@@ -672,7 +719,11 @@ class AuctionGame:
         self._release_flat = self._release[0].reshape(-1)
         self._counters = np.zeros((2, n, B))  # original rules: [service countdown, unused]
         self._free_bn = np.ones((B, n), dtype=bool)  # (B, n): the last result's free (never written in place)
-        self._game = np.zeros((4, B))  # active_bids, occupied_bidders, last_price, last_duration
+        if self._fast:  # active_bids, occupied_bidders, last_price, last_duration
+            self._game = self._game_w[:4]
+            self._game.fill(0.0)
+        else:
+            self._game = np.zeros((4, B))
         self._game_b = self._game[:, None, :]
         self._game_col = self._game[:, :, None]  # (4, B, 1): per seat in the few-games layout
         self._game_counts, self._game_pd = self._game[0:2], self._game[2:4]
@@ -723,6 +774,15 @@ class AuctionGame:
             for p in (0, 1)
         )
         self._fast_obs = (scale_t, out, self._obs64_out)
+        # Money rows of each parity, (n_games, n_bidders): reserve, payoff since the last decision, game payoff (three
+        # plain additions cost less than one broadcast over the stacked rows).
+        self._fast_money = tuple(
+            (raw[p, 0].T, raw[p, _F_LAST_PAYOFF].T, raw[p, _RAW_GAME_PAYOFF].T) for p in (0, 1)
+        )
+        # The winner's payoff term, payment and release step spread over the seats (reused buffer), seat-major in
+        # memory like the rows they are added to (same memory order: plain calls).
+        spread = np.empty((3, *self._shape)).transpose(0, 2, 1)
+        self._fast_spread = (spread, tuple(spread))
         self._fast_state = (self._rel0.T, self._rel1.T, self._pay_acc.T)
 
     def _publish(self) -> None:
@@ -775,26 +835,32 @@ class AuctionGame:
         alpha, price, dur, thr, masked_x, masked, wf, wf_seats, tmp, bo_c, wt_b = self._fast_views
         rel0, rel1, pay_acc = self._fast_state
         cur = self._cur
-        acc, _, since, busy, _, _, _, _, _, _ = self._fast_parity[cur]
-        acc_n, reserve_n, _, busy_n, sf_n, sb_n, game_n, time_n, value_n, feat_n = self._fast_parity[1 - cur]
-        # Load the read columns, seat-major, clipped to the documented ranges in one call (see the finite test in
-        # step): price to [min_price, min(max_price, reserve)], duration to [1, max]. These bounds are > 0, so
-        # the clip's numbers are those of maximum then minimum (no signed-zero tie), except that an input -0.0
-        # stays -0.0 where min_price is +0.0: adding +0.0 makes it +0.0, as maximum(-0.0, +0.0) does. alpha is
-        # not clipped: the thresholds are compared as clip(alpha) would be (0 -> -inf), and the backoff length
-        # clips it itself. fmin is minimum here (no NaN; reserves are > 0 at the start of a step).
-        lo, hi, hi_price = self._fast_bounds
-        if self._finite_reserve:
-            _fmin(self._max_price0, self._acc_rows[cur][0], hi_price)
+        _, _, since, busy, _, _, _, _, _, _ = self._fast_parity[cur]
+        _, reserve_n, since_n, busy_n, sf_n, sb_n, game_n, time_n, value_n, feat_n = self._fast_parity[
+            1 - cur
+        ]
+        # Load the read columns, seat-major, clipped to the documented ranges (see the finite test in step): price
+        # to [min_price, max_price], then at most the reserve (min(clip(x), r) is clip(x) with the bound
+        # min(max_price, r): min is exact), duration to [1, max]. These bounds are > 0, so the clip's numbers are
+        # those of maximum then minimum (no signed-zero tie), except that an input -0.0 stays -0.0 where
+        # min_price is +0.0: adding +0.0 makes it +0.0, as maximum(-0.0, +0.0) does. alpha is not clipped: the
+        # thresholds are compared as clip(alpha) would be (0 -> -inf), and the backoff length clips it itself.
+        # fmin is minimum here (no NaN; reserves are > 0 at the start of a step).
         view = self._act_read
         if not math.isfinite(_vdot(a, self._finite_weights)):
+            lo, hi = self._fast_bounds[0:2]
             self._load_nonfinite(a, mask, lo)
             np.minimum(view, hi, out=view)
         elif self._negative_zero_floor:  # min_price = -0.0: maximum's signed-zero ties (returns the bound)
+            lo, hi = self._fast_bounds[0:2]
             np.maximum(a.T[: self._n_read], lo, out=view)
             np.minimum(view, hi, out=view)
-        else:  # a.T is a.transpose(2, 1, 0), seat-major
-            _clip(a.T if self._n_read == 3 else a.T[: self._n_read], lo, hi, view)
+        else:  # clipped in the actions' layout (one plain pass), then copied seat-major
+            _, _, lo_a, hi_a, clipped, clipped_read = self._fast_bounds
+            _clip(a, lo_a, hi_a, clipped)
+            view[...] = clipped_read
+        if self._finite_reserve:
+            _fmin(price, self._acc_rows_t[cur], price)
         if self._zero_price_floor:
             _add(price, self._zero0, price)
         if self._dur_action:
@@ -803,7 +869,7 @@ class AuctionGame:
         # Clocks: s_next is the clock after this step (release steps are in its units); s_seat its per-seat form.
         if mask is None and self._sync:
             s_next: np.ndarray = self._s0
-            s_next.fill(self._clock_s + 1)
+            s_next[()] = self._clock_s + 1
             s_seat = s_next
             t_next = self._t_s + 1
             n_ended = B if t_next >= self._length else 0
@@ -838,14 +904,16 @@ class AuctionGame:
         not_eligible = not_submit if eligible is submit else _logical_not(eligible)
 
         # Winner: best score among eligible seats (the sentinel, column 0, when none), uniform random tie-break.
-        self._score_into(price, dur, masked)
+        self._score_fast()
         _putmask(masked, not_eligible, self._minus_inf0)
-        best = _max_reduce(masked_x, axis=1, keepdims=True)
+        _max_reduce(*self._best_args)
+        best = self._best
         won_x = _equal(masked_x, best)
         # A tie somewhere, or a NaN best score (no best row: it could hide a tie elsewhere from the count).
         if _count(won_x) != B or (self._nan_scores and np.isnan(best).any()):
             won_x = self._break_ties(eligible.T, won_x.T).T
         wf[...] = won_x
+        won = won_x[_SEATS]
         n_win = B - int(_count(self._wf_sentinel))
 
         # Payoff: carrying cost for all, joining + entry for participants, backoff cost, winner's payoff.
@@ -864,15 +932,20 @@ class AuctionGame:
             _subtract(payoff, self._bc0, payoff, where=backoff)
         clearing: np.ndarray = self._c_nan_b
         if n_win:
-            # Winner's price, duration, index and value: one product with the block-diagonal one-hot rows.
-            _dot(self._q_flat, self._gather, self._w_out)
-            w = self._w_rows
+            # Winner's price, duration, index and value: one product with the block-diagonal one-hot rows. When every
+            # game has a winner, the product writes the price and duration straight into the market memory.
+            if n_win == B:
+                _dot(self._q_flat, self._gather, self._w_game)
+                w = self._w_game_rows
+            else:
+                _dot(self._q_flat, self._gather, self._w_out)
+                w = self._w_rows
             bid_w, d_w = w[0], w[1]
-            winner = w[2].astype(np.int64)
+            winner = w[2].astype(_I64)
             wt0, wt1, wt2 = self._wt_rows
             cws = self._cws0
             if self._sp:  # the runner-up: the best eligible score but the winner's (the sentinel stays)
-                _putmask(masked, won_x[:, 1:], self._minus_inf0)
+                _putmask(masked, won, self._minus_inf0)
                 second = _max_reduce(masked, axis=1)
                 if self._sp_price_rule:  # critical_payment of the price rule, in one or two calls
                     if self._forward:  # where(second == -inf, alone, second), then at least the reserve price
@@ -906,18 +979,29 @@ class AuctionGame:
             _add(d_w, s_next, wt2)
             # Per seat: the winner's payoff term, payment and release step in one product. fmax is maximum here
             # (release steps are finite and >= +0).
-            spread = _multiply(wf_seats, wt_b)
-            payoff += spread[0]
-            pay_seat = spread[1]
-            pay_acc += pay_seat
-            _fmax(rel0, spread[2], rel0)
+            spread, spread_rows = self._fast_spread
+            _multiply(wf_seats, wt_b, spread)
+            _add(payoff, spread_rows[0], payoff)
+            pay_seat = spread_rows[1].copy()  # a result: the buffer is reused
+            _add(pay_acc, pay_seat, pay_acc)
+            _fmax(rel0, spread_rows[2], rel0)
+            # The clearing price now: the gather's rows are overwritten by later steps (and a game end clears the
+            # market memory).
+            if n_win == B:
+                clearing_out = clearing.copy() if clearing is bid_w else clearing
+            else:
+                clearing_out = clearing + self._nan_if_none[winner]
         else:
             winner = self._c_none_b
             pay_seat = self._quiet[0]
+            clearing_out = self._c_nan_b
 
         # Money: since (reset where the seat decides), reserve, game payoff; the next buffer gets the sums.
         _multiply(since, busy if mask is None else _fmax(busy, inactive_f), since)
-        _add(acc, payoff, acc_n)
+        reserve, _, game_acc = self._fast_money[cur]
+        _add(reserve, payoff, reserve_n)
+        _add(since, payoff, since_n)
+        _add(game_acc, payoff, self._fast_money[1 - cur][2])
         any_bankrupt = bool(self._finite_reserve and _count(_less_equal(reserve_n, self._zero0)))
 
         # Backoff for k steps: released at s + k.
@@ -928,14 +1012,19 @@ class AuctionGame:
             _floor(left, left)  # -(k - 1)
             _subtract(s_seat, left, rel1, where=backoff)
 
+        # The result's fields: a copy of the quiet step's (a dict copy is far cheaper than a dict display).
+        res = self._res_quiet.copy()
         if any_bankrupt or n_ended:
             refill, bankrupt, game_over, game_payoff, extrinsic, game_end, jain = self._events(
                 payoff.T, self._acc_views[cur], self._acc_views[1 - cur], any_bankrupt, ended, n_ended, True
             )
-            event_fields = (refill.T, bankrupt.T, game_over.T, game_payoff.T, extrinsic.T, game_end, jain)
-        else:
-            c_zero_t, c_false_t, c_nan_t, c_false_b, c_nan_b = self._quiet
-            event_fields = (c_zero_t, c_false_t, c_false_t, c_nan_t, c_nan_t, c_false_b, c_nan_b)
+            res["refill"] = refill.T
+            res["bankrupt"] = bankrupt.T
+            res["game_over"] = game_over.T
+            res["game_payoff"] = game_payoff.T
+            res["extrinsic"] = extrinsic.T
+            res["game_end"] = game_end
+            res["jain"] = jain
 
         # Free at the next step: service and backoff both over.
         free_n = _less_equal(_fmax(rel0, rel1, tmp), s_seat)
@@ -953,12 +1042,9 @@ class AuctionGame:
                 counts = _dot(sb_n, self._ones_n)
                 np.copyto(game[0], counts[0], where=mask)
                 game[1] = counts[1]
-            if n_win == B:
-                if clearing is bid_w:
-                    self._game_pd[...] = self._w_pd
-                else:
+            if n_win == B:  # the gather wrote the winner's price and duration; SP: the payment instead
+                if clearing is not bid_w:
                     game[2] = clearing
-                    game[3] = d_w
             elif n_win:
                 has = winner >= 0
                 np.copyto(game[2], clearing, where=has)
@@ -997,42 +1083,24 @@ class AuctionGame:
             value_n[...] = nxt.T
         scale_t, obs_out, obs64 = self._fast_obs
         _multiply(feat_n, scale_t, obs_out)
-        self._obs_bn = obs = obs64.astype(np.float32)
+        self._obs_bn = obs = obs64.astype(_F32)
         price_out = price.copy()
         _putmask(price_out, not_submit, self._nan0)  # NaN where not submitted
 
-        if n_win == B:  # a copy of the reused winner gather, or the fresh SP payment
-            clearing_out = clearing.copy() if clearing is bid_w else clearing
-        elif n_win:
-            clearing_out = clearing + self._nan_if_none[winner]
-        else:
-            clearing_out = self._c_nan_b
-        refill_t, bankrupt_t, game_over_t, game_payoff_t, extrinsic_t, game_end, jain = event_fields
+        res["obs"] = obs
+        res["payoff"] = payoff
+        res["free"] = free_n
+        res["participated"] = submit
+        res["won"] = won
+        res["backed_off"] = backoff
+        res["price"] = price_out
+        res["payment"] = pay_seat
+        res["clearing_price"] = clearing_out
+        res["winner"] = winner
+        if values is not self._c_nan:
+            res["values"] = values.T
         result = _new(StepResult)  # as StepResult._build, inlined
-        _setattr(
-            result,
-            "__dict__",
-            {
-                "obs": obs,
-                "payoff": payoff,
-                "refill": refill_t,
-                "free": free_n,
-                "participated": submit,
-                "won": won_x[:, 1:],
-                "backed_off": backoff,
-                "price": price_out,
-                "payment": pay_seat,
-                "bankrupt": bankrupt_t,
-                "game_over": game_over_t,
-                "game_payoff": game_payoff_t,
-                "extrinsic": extrinsic_t,
-                "game_end": game_end,
-                "jain": jain,
-                "clearing_price": clearing_out,
-                "winner": winner,
-                "values": self._quiet[2] if values is self._c_nan else values.T,
-            },
-        )
+        _setattr(result, "__dict__", res)
         return result
 
     def _step_paper(self, mask: np.ndarray | None) -> StepResult:
@@ -1051,7 +1119,7 @@ class AuctionGame:
         # Clocks: s_next is the clock after this step (release steps are in its units), per game if needed.
         if mask is None and self._sync:
             s_next: np.ndarray = self._s0
-            s_next.fill(self._clock_s + 1)
+            s_next[()] = self._clock_s + 1
             t_next = self._t_s + 1
             n_ended = B if t_next >= self._length else 0
             ended = None
@@ -1380,16 +1448,21 @@ class AuctionGame:
         jain = self._c_nan_b
         extrinsic = self._c_nan
         if any_bankrupt and masked and not n_ended:
-            bankrupt = np.less_equal(new_reserve, self._zero0)
+            # putmask (a plain pass) rather than masked ufuncs and copyto(where=) (several times dearer on few seats).
+            bankrupt = _less_equal(new_reserve, self._zero0)
             if self._penalty:
-                np.subtract(payoff, self._penalty0, payoff, where=bankrupt)
+                _putmask(payoff, bankrupt, _subtract(payoff, self._penalty0))
                 # From the old money again (the same value where payoff did not change): exact conservation.
                 np.add(acc, payoff, acc_next, where=bankrupt)
-            game_payoff = np.where(bankrupt, game_acc, np.nan)
-            refill = np.subtract(self._initial0, new_reserve, np.zeros(self._shape), where=bankrupt)
+            game_payoff = self._c_nan.copy()
+            _putmask(game_payoff, bankrupt, game_acc)
+            refill = np.zeros(self._shape)
+            _putmask(refill, bankrupt, _subtract(self._initial0, new_reserve))
             new_reserve += refill  # r + 0 is r elsewhere (r > 0)
-            np.copyto(game_acc, 0.0, where=bankrupt)
-            np.copyto(self._release[:, 1:], 0.0, where=bankrupt)
+            zero = self._zero0
+            _putmask(game_acc, bankrupt, zero)
+            _putmask(self._rel0, bankrupt, zero)
+            _putmask(self._rel1, bankrupt, zero)
             if cfg.extrinsic_signal == "payoff":
                 extrinsic = game_payoff
             return refill, bankrupt, bankrupt, game_payoff, extrinsic, game_end, jain

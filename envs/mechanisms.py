@@ -10,6 +10,7 @@ reverse), which is the generalised Vickrey payment.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -18,6 +19,7 @@ import numpy as np
 __all__ = [
     "SCORING_RULES",
     "ScoringRule",
+    "bind_score_into",
     "critical_payment",
     "paper_win_payoff",
     "register_scoring_rule",
@@ -158,6 +160,38 @@ def score_into(rule: ScoringRule, forward: bool, min_price: float = 0.0, masked:
         return lambda price, duration, out: np.divide(duration, np.maximum(price, _PRICE_FLOOR), out=out)
     score = rule.score
     return lambda price, duration, out: np.copyto(out, score(price, duration, forward))
+
+
+def bind_score_into(
+    rule: ScoringRule,
+    forward: bool,
+    min_price: float,
+    price: np.ndarray,
+    duration: np.ndarray,
+    out: np.ndarray,
+) -> Callable[[], object]:
+    """``score_into(rule, forward, min_price)`` bound to fixed arrays: a call without arguments writes the scores
+    of ``price`` and ``duration`` (read at call time) into ``out``. The built-in rules are one ufunc call with its
+    arguments bound (no Python frame in between: an engine with few games calls it every step); same numbers.
+
+    :param rule: the scoring rule
+    :param forward: the auction direction
+    :param min_price: the smallest price the caller passes
+    :param price: the prices to score
+    :param duration: the durations to score
+    :param out: the output array
+    """
+    if rule.score is _price_score:
+        if forward:  # +x is x, bit for bit: the copy as a ufunc call
+            return functools.partial(np.positive, price, out)
+        return functools.partial(np.negative, price, out)
+    if rule.score is _service_per_price_score:
+        if forward:
+            return functools.partial(np.multiply, price, duration, out)
+        if min_price >= _PRICE_FLOOR:
+            return functools.partial(np.divide, duration, price, out)
+    write = score_into(rule, forward, min_price)
+    return lambda: write(price, duration, out)
 
 
 def _masked_score_into(rule: ScoringRule, forward: bool, min_price: float) -> ScoreIntoFn:

@@ -1,0 +1,133 @@
+"""The few-games step's shortcuts (envs/game.py, ``_step_fast``): each one against the straightforward result.
+
+The golden trajectories (tests/test_game_golden.py) pin the numbers; these tests name the cases the shortcuts
+single out, so that a failure says which one broke: the bound score call of mechanisms.bind_score_into, the
+winner gather written straight into the market memory when every game has a winner (and not when some game has
+none), the clip in the actions' own layout with the price cap applied after it, and the copied result dict.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sb3_draco.envs.config import AuctionConfig
+from sb3_draco.envs.game import STEP_RESULT_FIELDS, AuctionGame
+from sb3_draco.envs.mechanisms import (
+    SCORING_RULES,
+    bind_score_into,
+    register_scoring_rule,
+    score_into,
+)
+from sb3_draco.envs.observation import FEATURE_INDEX, feature_scale
+
+_PRICE = FEATURE_INDEX["last_price"]
+_DURATION = FEATURE_INDEX["last_duration"]
+
+
+def _bits(x: np.ndarray) -> bytes:
+    return np.ascontiguousarray(x).tobytes()
+
+
+@pytest.mark.parametrize("name", ["price", "duration_per_price"])
+@pytest.mark.parametrize("forward", [True, False])
+@pytest.mark.parametrize("min_price", [0.0, 0.1])
+def test_bound_scores_equal_score_into_bit_for_bit(name: str, forward: bool, min_price: float) -> None:
+    rng = np.random.default_rng(0)
+    special = [min_price, 10.0] + ([-0.0, 0.0] if min_price == 0.0 else [min_price, 5.0])  # engine's range
+    price = np.concatenate([special, min_price + 10 * rng.random(20)]).reshape(4, 6)
+    duration = np.floor(rng.random((4, 6)) * 6)
+    rule = SCORING_RULES[name]
+    expected = np.empty_like(price)
+    score_into(rule, forward, min_price)(price, duration, expected)
+    out = np.full_like(price, 7.0)
+    write = bind_score_into(rule, forward, min_price, price, duration, out)
+    write()
+    assert _bits(out) == _bits(expected)
+    price *= 2.0  # the bound call reads its arrays when called
+    score_into(rule, forward, min_price)(price, duration, expected)
+    write()
+    assert _bits(out) == _bits(expected)
+
+
+def test_bound_scores_of_a_user_rule_call_it() -> None:
+    name = "test_fast_paths_rule"
+    register_scoring_rule(name, lambda p, d, forward: p * 3.0 - d, overwrite=True)
+    try:
+        price, duration, out = np.arange(6.0), np.ones(6), np.zeros(6)
+        bind_score_into(SCORING_RULES[name], True, 0.0, price, duration, out)()
+        np.testing.assert_array_equal(out, np.arange(6.0) * 3.0 - 1.0)
+    finally:
+        SCORING_RULES.pop(name, None)
+
+
+def _obs(raw: object, scale: float) -> np.ndarray:
+    """The observation of raw feature values: scaled in float64, then cast (as the engine does)."""
+    return (np.asarray(raw, dtype=np.float64) * scale).astype(np.float32)
+
+
+def _actions(alpha: list[list[float]], price: list[list[float]], duration: float = 2.0) -> np.ndarray:
+    a = np.empty((len(alpha), len(alpha[0]), 3))
+    a[..., 0], a[..., 1], a[..., 2] = alpha, price, duration
+    return a
+
+
+def test_market_memory_with_a_winner_in_every_game_and_in_some() -> None:
+    cfg = AuctionConfig.paper_fp(n_bidders=2)
+    scale = feature_scale(cfg)
+    g = AuctionGame(cfg, n_games=2, seed=0)
+    g.reset()
+    # Every game has a winner (scores duration / price): the gather writes the winners' prices and durations
+    # straight into the memory.
+    r = g.step(_actions([[1, 1], [1, 1]], [[3.0, 4.0], [5.0, 2.0]], 1.0))
+    assert r.winner.tolist() == [0, 1] and r.clearing_price.tolist() == [3.0, 2.0]
+    obs = g.observe()
+    np.testing.assert_array_equal(obs[:, :, _PRICE], _obs([[3.0, 3.0], [2.0, 2.0]], scale[_PRICE]))
+    # Game 0 gets no bid (its winner is busy, the other seat backs off) and keeps its memory; game 1 records
+    # its new winner (the winner of the first step is busy).
+    r = g.step(_actions([[0.0, 0.0], [1, 1]], [[6.0, 6.0], [7.0, 8.0]], 1.0))
+    assert r.winner.tolist() == [-1, 0] and r.backed_off[0].tolist() == [False, True]
+    assert math.isnan(r.clearing_price[0]) and r.clearing_price[1] == 7.0
+    obs = g.observe()
+    np.testing.assert_array_equal(obs[:, :, _PRICE], _obs([[3.0, 3.0], [7.0, 7.0]], scale[_PRICE]))
+    np.testing.assert_array_equal(obs[:, :, _DURATION], _obs(np.ones((2, 2)), scale[_DURATION]))
+
+
+def test_clearing_price_survives_the_game_end_that_clears_the_memory() -> None:
+    """The market memory holds the winner's price and is cleared at a game end in the same step: the result's
+    clearing price is taken before."""
+    cfg = AuctionConfig.paper_fp(n_bidders=2, game_length=1)
+    g = AuctionGame(cfg, n_games=1, seed=0)
+    g.reset()
+    r = g.step(_actions([[1, 1]], [[3.0, 4.0]], 2.0))
+    assert r.game_end.tolist() == [True]
+    assert r.clearing_price.tolist() == [3.0] and r.payment[0].tolist() == [6.0, 0.0]
+    np.testing.assert_array_equal(g.observe()[0, :, _PRICE], [0.0, 0.0])
+
+
+def test_price_cap_after_the_clip_is_the_clip_with_the_capped_bound() -> None:
+    """Prices are clipped to [min_price, min(max_price, reserve)], the durations to [1, max_duration]."""
+    cfg = AuctionConfig.paper_fp(n_bidders=3, initial_reserve=4.0, max_price=10.0)
+    g = AuctionGame(cfg, n_games=1, seed=0)
+    g.reset()
+    r = g.step(_actions([[1, 1, 1]], [[-3.0, 25.0, 3.5]], 9.7))
+    np.testing.assert_array_equal(r.price, [[cfg.min_price, 4.0, 3.5]])
+    assert g._dur.tolist() == [[5.0], [5.0], [5.0]]  # rounded and clipped (white-box: the engine's buffer)
+
+
+def test_every_result_has_its_own_fields() -> None:
+    """The result dict is a copy of the quiet step's template: results never share their dict, the template
+    is never written (a quiet step after an eventful one has the quiet constants again)."""
+    cfg = AuctionConfig.paper_fp(n_bidders=2, initial_reserve=5.5)  # the loser of the first bid goes bankrupt
+    g = AuctionGame(cfg, n_games=1, seed=0)
+    g.reset()
+    busy = _actions([[0.0, 0.0]], [[1.0, 1.0]])  # nobody bids: the carrying cost only
+    eventful = g.step(_actions([[1, 1]], [[1.0, 2.0]], 1.0))
+    assert eventful.bankrupt.any()
+    quiet = g.step(busy)
+    assert not quiet.bankrupt.any() and not quiet.refill.any() and np.isnan(quiet.game_payoff).all()
+    assert vars(eventful) is not vars(quiet)
+    assert list(vars(quiet)) == list(STEP_RESULT_FIELDS)
+    assert eventful.bankrupt.any()  # unchanged by the later step
