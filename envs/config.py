@@ -225,6 +225,18 @@ class AuctionConfig:
                     self.scoring,
                     "a scoring rule with a critical_price function when mechanism='second_price'",
                 )
+        if (
+            self.scoring == "duration_per_price"
+            and self.duration_rule == "fixed"
+            and self.fixed_duration == 0
+        ):
+            # Every score would be 0 (price * 0 or 0 / price): the auction could not rank the bids, and the
+            # second price's critical price would be 0 / 0.
+            raise _fail(
+                "fixed_duration",
+                self.fixed_duration,
+                "an integer >= 1 with scoring='duration_per_price' and duration_rule='fixed'",
+            )
 
     def _validate_combinations(self) -> None:
         if self.rules == "original":

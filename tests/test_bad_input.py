@@ -105,6 +105,7 @@ def test_invalid_config_value(field: str, value, allowed: str) -> None:
         ({"rules": "original", "scoring": "price"}, "scoring"),
         ({"value_low": 2.0, "value_high": 1.0}, "value_high"),
         ({"min_price": 5.0, "max_price": 4.0}, "max_price"),
+        ({"scoring": "duration_per_price", "duration_rule": "fixed", "fixed_duration": 0}, "fixed_duration"),
     ],
 )
 def test_invalid_combinations(changes: dict, field: str) -> None:
