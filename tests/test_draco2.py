@@ -364,6 +364,73 @@ def test_extrinsic_weight_defaults(variant: str) -> None:
     assert DRACO2("MlpPolicy", vec_env(1), variant="sht", **tiny_kwargs("MlpPolicy")).extrinsic_weight == 0.0
 
 
+def test_clip_range_first_step_equals_the_unclipped_update() -> None:
+    """With one gradient step per rollout the ratio is 1, so the clipped surrogate has the paper's gradient."""
+    params = []
+    for clip_range in (None, 0.2):
+        model = DRACO2(
+            "MlpPolicy", vec_env(2), variant="sht", **tiny_kwargs("MlpPolicy", clip_range=clip_range)
+        )
+        model.learn(32)
+        params.append(model.policy.state_dict())
+    for key, value in params[0].items():
+        th.testing.assert_close(params[1][key], value, rtol=1e-5, atol=1e-6, msg=key)
+
+
+def _one_rollout(model: DRACO2) -> tuple[th.Tensor, th.Tensor, np.ndarray, np.ndarray]:
+    """Collect one rollout by hand; return its observations, actions, stored log-probs and FSP mask."""
+    _, callback = model._setup_learn(model.n_steps * model.n_envs)
+    assert model.env is not None
+    model.collect_rollouts(model.env, callback, model.rollout_buffer, model.n_steps)
+    buffer = model.rollout_buffer
+    n = buffer.buffer_size * buffer.n_envs
+    obs = th.as_tensor(buffer.observations.reshape(n, -1))
+    actions = th.as_tensor(buffer.actions.reshape(n, -1))
+    return obs, actions, buffer.log_probs.reshape(-1).copy(), buffer.br_mask.reshape(-1).copy()
+
+
+def test_clip_range_old_log_probs_are_those_of_the_played_actions() -> None:
+    model = DRACO2(
+        "MlpPolicy", vec_env(2), variant="sht", **tiny_kwargs("MlpPolicy", clip_range=0.2, eta_schedule=0.5)
+    )
+    obs, actions, rollout_log_probs, br = _one_rollout(model)
+    assert br.any() and (~br).any()
+    model._store_old_log_probs()
+    with th.no_grad():
+        _, log_pi, _ = model.policy.evaluate_actions(obs, actions)
+    stored = model.rollout_buffer.log_probs.reshape(-1)
+    np.testing.assert_allclose(stored, log_pi.numpy(), rtol=1e-5, atol=1e-5)
+    # Where zeta was played the rollout already had them; where psi was, it had zeta's sample's.
+    np.testing.assert_allclose(stored[br], rollout_log_probs[br], rtol=1e-4, atol=1e-4)
+    assert not np.allclose(stored[~br], rollout_log_probs[~br])
+
+
+def test_clip_range_limits_the_update_over_several_epochs() -> None:
+    """20 epochs at a large learning rate on one rollout: the clipped update moves the policy less."""
+    moved = {}
+    for clip_range in (None, 0.05):
+        model = DRACO2(
+            "MlpPolicy",
+            vec_env(2),
+            variant="sht",
+            **tiny_kwargs("MlpPolicy", clip_range=clip_range, n_epochs=20, learning_rate=3e-2, fsp=False),
+        )
+        model.set_logger(configure(None, []))
+        obs, actions, _, _ = _one_rollout(model)
+        with th.no_grad():
+            _, before, _ = model.policy.evaluate_actions(obs, actions)
+        model.train()
+        with th.no_grad():
+            _, after, _ = model.policy.evaluate_actions(obs, actions)
+        moved[clip_range] = float((after - before).abs().mean())
+        if clip_range is not None:
+            assert np.isfinite(model.logger.name_to_value["train/approx_kl"])
+            assert 0.0 < model.logger.name_to_value["train/clip_fraction"] <= 1.0
+        else:
+            assert "train/clip_fraction" not in model.logger.name_to_value
+    assert moved[0.05] < moved[None]
+
+
 def test_fsp_mask_correction_zeroes_psi_rows() -> None:
     capture = Capture()
     model = DRACO2("MlpPolicy", vec_env(2), variant="cur", **tiny_kwargs("MlpPolicy", eta_schedule=0.5))
@@ -494,6 +561,9 @@ def test_running_scale() -> None:
         ({"ent_coef": -0.1}, "ent_coef"),
         ({"vf_coef": -0.1}, "vf_coef"),
         ({"max_grad_norm": 0.0}, "max_grad_norm"),
+        ({"clip_range": 0.0}, "clip_range"),
+        ({"clip_range": 1.5}, "clip_range"),
+        ({"clip_range": "0.2"}, "clip_range"),
         ({"extrinsic_weight": -1.0}, "extrinsic_weight"),
         ({"curiosity_coef": -1.0}, "curiosity_coef"),
         ({"fsp_buffer_size": 0}, "fsp_buffer_size"),

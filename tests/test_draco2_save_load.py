@@ -118,6 +118,25 @@ def test_save_load_without_fsp_and_with_importance(tmp_path: pathlib.Path) -> No
     assert_same_state(weighted, loaded)
 
 
+def test_save_load_with_clip_range(tmp_path: pathlib.Path) -> None:
+    model = DRACO2(
+        "MlpPolicy", vec_env(1), variant="sht", **tiny_kwargs("MlpPolicy", clip_range=0.1, n_epochs=3)
+    )
+    model.learn(32)
+    model.save(tmp_path / "clipped.zip")
+    loaded = DRACO2.load(tmp_path / "clipped.zip", env=vec_env(1), device="cpu")
+    assert loaded.clip_range == 0.1 and loaded.n_epochs == 3
+    assert_same_state(model, loaded)
+    for m in (model, loaded):
+        m.set_env(vec_env(1, seed=4))
+        m.set_random_seed(5)
+        m.learn(32, reset_num_timesteps=False)
+    assert_same_state(model, loaded)
+    default = DRACO2("MlpPolicy", vec_env(1), **tiny_kwargs("MlpPolicy"))
+    default.save(tmp_path / "default.zip")
+    assert DRACO2.load(tmp_path / "default.zip", device="cpu").clip_range is None
+
+
 def test_set_parameters_rejects_missing_modules(tmp_path: pathlib.Path) -> None:
     model = DRACO2("MlpPolicy", vec_env(1), variant="dra", **tiny_kwargs("MlpPolicy"))
     params = model.get_parameters()

@@ -215,7 +215,18 @@ def test_centred_actions_map_to_the_view_box() -> None:
 def quick_results() -> list[EquilibriumResult]:
     return [
         run_equilibrium_check("B7", "ppo", steps=512, seed=0, n_envs=4, n_eval=400),
-        run_equilibrium_check("B9", "sht", steps=512, seed=0, n_envs=4, n_eval=400),
+        # B9's calibrated rollout is 1024 x n_envs decisions; a quick run with it is one rollout, after which the
+        # deterministic policy need not join at all (slope NaN). Smaller rollouts keep the pipeline check quick
+        # and its fields defined, with the calibrated update (clip_range, 10 epochs) otherwise unchanged.
+        run_equilibrium_check(
+            "B9",
+            "sht",
+            steps=512,
+            seed=0,
+            n_envs=4,
+            n_eval=400,
+            hyperparams={"n_steps": 64, "batch_size": 128},
+        ),
     ]
 
 
@@ -357,32 +368,10 @@ def test_learner_reaches_the_equilibrium(check: str, algo: str) -> None:
     _assert_passes(run_equilibrium_check(check, algo, steps=100_000, seed=0))
 
 
-# B9 with the calibrated settings, 200k steps, seed 0 (docs/equilibrium.md, "B9"): PPO passes (seeds 0-2);
-# DRACO2-SHT's join decision collapses (its mean alpha falls below 0.5 for every value before it learns the value
-# dependence), so it is an expected failure with the measured numbers as the reason.
-B9_XFAIL = {
-    "draco2-sht": "stops joining within ~20k steps and never joins again (entry rate 0, eps_rel 1.0); passes "
-    "seed 1 only",
-}
-
-
+# B9 with the calibrated settings, 200k steps, seed 0 (docs/equilibrium.md, "B9"): PPO and DRACO2-SHT pass
+# (DRACO2 with its opt-in clipped surrogate, clip_range; docs/draco2.md, "B9: why DRACO2 failed and what made
+# it pass"). Measured on seed 0: PPO threshold 0.655, DRACO2-SHT 0.655.
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    "algo",
-    [
-        pytest.param("ppo"),
-        *(
-            pytest.param(
-                algo,
-                marks=pytest.mark.xfail(
-                    strict=False,
-                    reason=f"B9 not reached with the calibrated settings, 200k steps, seed 0: {algo} {why} "
-                    "(docs/equilibrium.md, 'B9')",
-                ),
-            )
-            for algo, why in B9_XFAIL.items()
-        ),
-    ],
-)
+@pytest.mark.parametrize("algo", ["ppo", "draco2-sht"])
 def test_learner_finds_the_entry_cutoff(algo: str) -> None:
     _assert_passes(run_equilibrium_check("B9", algo, steps=EQUILIBRIUM_CHECKS["B9"].default_steps, seed=0))

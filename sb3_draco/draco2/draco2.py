@@ -43,6 +43,8 @@ SelfDRACO2 = TypeVar("SelfDRACO2", bound="DRACO2")
 VARIANTS = ("sht", "cur", "dra")
 #: ``extrinsic_weight=None`` resolves to these (see docs/draco2.md, "Extrinsic signal").
 DEFAULT_EXTRINSIC_WEIGHT = {"sht": 0.0, "cur": 1.0, "dra": 0.0}
+#: Bound on the log probability ratio of the clipped surrogate (``clip_range``): exp(20) is finite in float32.
+_MAX_LOG_RATIO = 20.0
 
 
 class RunningScale:
@@ -223,7 +225,8 @@ class DRACO2(OnPolicyAlgorithm):
     critic learns the differential value: ``delta = r - r_bar + V(S') - V(S)``, with ``r_bar`` an exponential
     moving average of the rewards (``avg_reward_rate``). Games are truncations, so values bootstrap through
     them from ``info["terminal_observation"]``. Training is A2C-like: ``n_epochs`` passes (default one) over
-    the rollout in minibatches of ``batch_size`` (default: the whole rollout), with no ratio clipping.
+    the rollout in minibatches of ``batch_size`` (default: the whole rollout), with no ratio clipping unless
+    ``clip_range`` is set (off by default; not the paper).
     Curiosity and credit-assignment inference run once per rollout, batched.
 
     :param policy: ``"DracoPolicy"`` (CNN-highway history extractor), ``"MlpPolicy"`` or a policy class
@@ -240,6 +243,11 @@ class DRACO2(OnPolicyAlgorithm):
     :param ent_coef: entropy coefficient (>= 0)
     :param vf_coef: value loss coefficient (>= 0)
     :param max_grad_norm: gradient clipping norm (> 0), over the actor-critic and curiosity parameters
+    :param clip_range: ``None`` (default, the paper's update): the actor loss is ``-A log pi``. A float in
+        ``(0, 1]``: PPO's clipped surrogate ``-min(rho A, clip(rho, 1 - clip_range, 1 + clip_range) A)`` with
+        ``rho = pi / pi_old`` and ``pi_old`` the policy at the start of :meth:`train`, so that ``n_epochs > 1``
+        passes over a rollout stay within a trust region (a departure from the paper, see docs/draco2.md,
+        "clip_range"). Its first gradient step on a rollout is the same as without clipping.
     :param normalize_advantage: normalise the advantages of each rollout (done before the FSP correction
         for the best-response rows only with ``fsp_correction="mask"``)
     :param xi: weight of the curiosity term in the intrinsic reward, in [0, 1] (CUR/DRA)
@@ -298,6 +306,7 @@ class DRACO2(OnPolicyAlgorithm):
         ent_coef: float = 0.0,
         vf_coef: float = 0.5,
         max_grad_norm: float = 0.5,
+        clip_range: float | None = None,
         normalize_advantage: bool = False,
         xi: float = 0.2,
         extrinsic_weight: float | None = None,
@@ -343,6 +352,7 @@ class DRACO2(OnPolicyAlgorithm):
             ent_coef=ent_coef,
             vf_coef=vf_coef,
             max_grad_norm=max_grad_norm,
+            clip_range=clip_range,
             xi=xi,
             extrinsic_weight=extrinsic_weight,
             curiosity_coef=curiosity_coef,
@@ -400,6 +410,7 @@ class DRACO2(OnPolicyAlgorithm):
         self.batch_size = batch_size
         self.n_epochs = n_epochs
         self.avg_reward_rate = float(avg_reward_rate)
+        self.clip_range = None if clip_range is None else float(clip_range)
         self.normalize_advantage = normalize_advantage
         self.xi = float(xi)
         self.extrinsic_weight = float(
@@ -449,6 +460,8 @@ class DRACO2(OnPolicyAlgorithm):
         _check_number("ent_coef", kw["ent_coef"], low=0.0)
         _check_number("vf_coef", kw["vf_coef"], low=0.0)
         _check_number("max_grad_norm", kw["max_grad_norm"], low=0.0, low_open=True)
+        if kw["clip_range"] is not None:
+            _check_number("clip_range", kw["clip_range"], 0.0, 1.0, low_open=True)
         _check_number("xi", kw["xi"], 0.0, 1.0)
         if kw["extrinsic_weight"] is not None:
             _check_number("extrinsic_weight", kw["extrinsic_weight"], low=0.0)
@@ -947,13 +960,39 @@ class DRACO2(OnPolicyAlgorithm):
             self.curiosity.train()
         self._update_learning_rate(self.policy.optimizer)
         logs: dict[str, list[float]] = {
-            k: [] for k in ("policy_loss", "value_loss", "entropy", "forward_loss", "inverse_loss", "loss")
+            k: []
+            for k in (
+                "policy_loss",
+                "value_loss",
+                "entropy",
+                "forward_loss",
+                "inverse_loss",
+                "loss",
+                "approx_kl",
+                "clip_fraction",
+            )
         }
+        if self.clip_range is not None:
+            self._store_old_log_probs()
         for epoch in range(self.n_epochs):
             for batch, data in enumerate(self.rollout_buffer.get(self.batch_size)):
                 values, log_prob, entropy = self.policy.evaluate_actions(data.observations, data.actions)
                 values = values.flatten()
-                policy_loss = -(data.advantages * log_prob).mean()
+                if self.clip_range is None:
+                    policy_loss = -(data.advantages * log_prob).mean()
+                else:
+                    # Clamped so that exp never overflows: rows where psi played have zero advantage (mask
+                    # correction) but can lie far out in zeta's tails, and inf * 0 would be NaN. A clamped row
+                    # is far outside the trust region and gets no gradient.
+                    log_ratio = th.clamp(log_prob - data.old_log_prob, -_MAX_LOG_RATIO, _MAX_LOG_RATIO)
+                    ratio = th.exp(log_ratio)
+                    clipped = th.clamp(ratio, 1.0 - self.clip_range, 1.0 + self.clip_range)
+                    policy_loss = -th.min(ratio * data.advantages, clipped * data.advantages).mean()
+                    with th.no_grad():
+                        logs["approx_kl"].append(float(((ratio - 1.0) - log_ratio).mean()))
+                        logs["clip_fraction"].append(
+                            float(((ratio - 1.0).abs() > self.clip_range).float().mean())
+                        )
                 value_loss = F.mse_loss(data.returns, values)
                 entropy_mean = entropy.mean() if entropy is not None else -log_prob.mean()
                 loss = policy_loss - self.ent_coef * entropy_mean + self.vf_coef * value_loss
@@ -988,6 +1027,19 @@ class DRACO2(OnPolicyAlgorithm):
         if self.fsp_mixer is not None and len(self.fsp_mixer.memory) > 0:
             sl_loss = self.fsp_mixer.train(n_steps=self.fsp_gradient_steps, batch_size=self.fsp_batch_size)
         self._log_train(logs, sl_loss)
+
+    def _store_old_log_probs(self) -> None:
+        """``log pi_old`` of every stored action under the policy as it is now, before the update (for
+        ``clip_range``). The rollout's own ``log_probs`` are those of zeta's sample, which is not the stored
+        action where psi played."""
+        buffer = self.rollout_buffer
+        n = buffer.buffer_size * buffer.n_envs
+        obs = self._tensor(buffer.observations.reshape(n, *buffer.obs_shape))
+        actions = self._tensor(buffer.actions.reshape(n, -1))
+        with th.no_grad():
+            _, log_pi, _ = self.policy.evaluate_actions(obs, actions)
+        check_finite(log_pi.cpu().numpy(), "log-probabilities of the rollout's actions (clip_range)")
+        buffer.log_probs = log_pi.cpu().numpy().reshape(buffer.buffer_size, buffer.n_envs).astype(np.float32)
 
     def _log_train(self, logs: dict[str, list[float]], sl_loss: float) -> None:
         buffer = self.rollout_buffer

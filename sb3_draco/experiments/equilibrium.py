@@ -403,13 +403,35 @@ CHECK_HYPERPARAMS.update(
 # the bid mean drifted away from v + c (L2 0.014 -> 0.05) and the threshold with it (0.68 at 40k steps, 0.72 at
 # 200k); with the larger batches it stays at v + c (L2 0.012-0.023) and the threshold at 0.652-0.668 on seeds 0-2
 # (docs/equilibrium.md, "B9").
-# B9 with DRACO2 keeps B7's settings and does NOT pass on seed 0: its mean alpha falls below the threshold 0.5
-# for every value within ~20k steps, before the network learns that joining should depend on the value (averaged
-# over U[0, 1] values joining loses, E[U_join] = -0.011 per decision, as much as the value-weighted part that would
-# tilt alpha, E[U_join (v - 1/2)] = 0.015), and the deterministic policy then never joins. Per-dimension initial
-# std, larger or smaller learning rates, no FSP, separate actor/critic extractors and more epochs per rollout
-# (which diverges) were measured and do not fix it (docs/draco2.md, "B9 with the price starting at the
-# equilibrium bid").
+# B9 with DRACO2 (docs/draco2.md, "B9: why DRACO2 failed and what made it pass"). With B7's settings the mean
+# alpha fell below the threshold 0.5 for every value within ~20k steps and the deterministic policy never joined
+# (seeds 0 and 2). Logged per value bin at the start of training, the actor's gradient on the alpha mean had the
+# same direction per bin as PPO's advantage (r - V(s), normalised) on the same data, and the critic's bootstrap
+# V(s') differed by < 0.03 (scaled payoff units) between joined and backed-off decisions: the average-reward
+# advantage was not the problem. The update was: one unclipped Adam step per 512 decisions, on a gradient whose
+# only component consistent across rollouts is "back off" from the low values (joined payoff -c every time),
+# while the high values' sign flips from rollout to rollout (a win or -c); through the shared layers that push
+# lowers alpha everywhere. More unclipped steps per rollout diverge (n_epochs = 4 or 10). The opt-in clipped
+# surrogate (clip_range, off by default; a departure from the paper) lets DRACO2 take PPO's B9 update: 10 epochs
+# of minibatches, ratio clipped at 0.2, normalised advantages, PPO's initial std in the view's [0, 1] Box (alpha
+# 0.5, price 0.025: log_diag_init = (log 0.5, log 0.025)), and rollouts of 1024 x 8 decisions in minibatches of
+# 2048: twice PPO's, because with FSP (eta 0.5) only the best response's half of the rows carries the actor's
+# gradient. With PPO's 512 / 1024 the threshold drifted up to 0.80 and the bids flattened (OLS 0.95 v + 0.19) by
+# 140k steps on seed 0, as PPO's did with too small rollouts. The advantage stays DRACO2's (differential TD error
+# with rho, FSP mask correction), as do FSP (eta 0.5) and the policy. SHT passes seeds 0-2 with it; CUR and DRA
+# with the same settings join too often (thresholds 0.51-0.56, 0.31-0.41): their reward's curiosity bonus pays
+# for the less predictable outcome of a join (CUR seed 0, 60k steps: 0.547 with xi 0.2, 0.663 with xi 0; xi is
+# left at its default, docs/equilibrium.md, "Why B9 is hard").
+_DRACO2_B9: dict[str, Any] = {
+    **_DRACO2_BASE,
+    "clip_range": 0.2,
+    "n_epochs": 10,
+    "n_steps": 1024,
+    "batch_size": 2048,
+    "normalize_advantage": True,
+    "policy_kwargs": {"log_diag_init": (-0.69, -3.69), "features_extractor_kwargs": {"filter_widths": (1,)}},
+}
+CHECK_HYPERPARAMS.update({("B9", f"draco2-{v}"): dict(_DRACO2_B9) for v in ("sht", "cur", "dra")})
 CHECK_HYPERPARAMS[("B9", "ppo")] = {
     **_PPO_BASE,
     "n_steps": 512,
