@@ -370,8 +370,31 @@ def test_learner_reaches_the_equilibrium(check: str, algo: str) -> None:
 
 # B9 with the calibrated settings, 200k steps, seed 0 (docs/equilibrium.md, "B9"): PPO and DRACO2-SHT pass
 # (DRACO2 with its opt-in clipped surrogate, clip_range; docs/draco2.md, "B9: why DRACO2 failed and what made
-# it pass"). Measured on seed 0: PPO threshold 0.655, DRACO2-SHT 0.655.
+# it pass"). Measured on seed 0: PPO threshold 0.655, DRACO2-SHT 0.655. CUR and DRA, with the same settings,
+# join too often (the curiosity bonus rewards the less predictable outcome of joining; docs/equilibrium.md, "B9").
+B9_MEASURED_FAILURES = {
+    "draco2-cur": "join threshold 0.563, eps_rel 0.054 (target 0.666 +- 0.05)",
+    "draco2-dra": "join threshold 0.413, eps_rel 0.236 (target 0.666 +- 0.05)",
+}
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("algo", ["ppo", "draco2-sht"])
+@pytest.mark.parametrize(
+    "algo",
+    [
+        "ppo",
+        "draco2-sht",
+        *(
+            pytest.param(
+                algo,
+                marks=pytest.mark.xfail(
+                    strict=False,
+                    reason=f"B9 not reached with the calibrated settings, 200k steps, seed 0: {algo} {why}",
+                ),
+            )
+            for algo, why in B9_MEASURED_FAILURES.items()
+        ),
+    ],
+)
 def test_learner_finds_the_entry_cutoff(algo: str) -> None:
     _assert_passes(run_equilibrium_check("B9", algo, steps=EQUILIBRIUM_CHECKS["B9"].default_steps, seed=0))
