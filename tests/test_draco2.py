@@ -405,6 +405,21 @@ def test_clip_range_old_log_probs_are_those_of_the_played_actions() -> None:
     assert not np.allclose(stored[~br], rollout_log_probs[~br])
 
 
+def test_clip_range_with_importance_correction_reuses_the_rollouts_old_log_probs() -> None:
+    # train() skips the recomputation there: the importance correction stored log pi of the stored actions.
+    model = DRACO2(
+        "MlpPolicy",
+        vec_env(2),
+        variant="sht",
+        **tiny_kwargs("MlpPolicy", clip_range=0.2, eta_schedule=0.5, fsp_correction="importance"),
+    )
+    obs, actions, rollout_log_probs, br = _one_rollout(model)
+    assert br.any() and (~br).any()
+    with th.no_grad():
+        _, log_pi, _ = model.policy.evaluate_actions(obs, actions)
+    np.testing.assert_allclose(rollout_log_probs, log_pi.numpy(), rtol=1e-5, atol=1e-5)
+
+
 def test_clip_range_limits_the_update_over_several_epochs() -> None:
     """20 epochs at a large learning rate on one rollout: the clipped update moves the policy less."""
     moved = {}

@@ -793,12 +793,10 @@ class DRACO2(OnPolicyAlgorithm):
             )
             return
         n = buffer.buffer_size * buffer.n_envs
-        obs = self._tensor(buffer.observations.reshape(n, *buffer.obs_shape))
-        actions = self._tensor(buffer.actions.reshape(n, -1))
         t_rows = self.fsp_mixer.num_decisions - n + 1 + np.arange(n)
         eta = self.fsp_mixer.schedule.values(np.maximum(t_rows, 1))
+        obs, actions, log_pi = self._stored_action_log_probs()
         with th.no_grad():
-            _, log_pi, _ = self.policy.evaluate_actions(obs, actions)
             log_mu = self.fsp_mixer.mixture_log_prob(
                 log_pi, obs, actions, th.as_tensor(eta, device=self.device)
             )
@@ -972,7 +970,10 @@ class DRACO2(OnPolicyAlgorithm):
                 "clip_fraction",
             )
         }
-        if self.clip_range is not None:
+        # The importance correction already stored log pi_old of the stored actions (same policy, same rows).
+        if self.clip_range is not None and not (
+            self.fsp_mixer is not None and self.fsp_correction == "importance"
+        ):
             self._store_old_log_probs()
         for epoch in range(self.n_epochs):
             for batch, data in enumerate(self.rollout_buffer.get(self.batch_size)):
@@ -1028,18 +1029,25 @@ class DRACO2(OnPolicyAlgorithm):
             sl_loss = self.fsp_mixer.train(n_steps=self.fsp_gradient_steps, batch_size=self.fsp_batch_size)
         self._log_train(logs, sl_loss)
 
-    def _store_old_log_probs(self) -> None:
-        """``log pi_old`` of every stored action under the policy as it is now, before the update (for
-        ``clip_range``). The rollout's own ``log_probs`` are those of zeta's sample, which is not the stored
-        action where psi played."""
+    def _stored_action_log_probs(self) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """The rollout's observations and stored actions as flat tensors, and ``log pi`` of those actions under
+        the current policy (no gradient)."""
         buffer = self.rollout_buffer
         n = buffer.buffer_size * buffer.n_envs
         obs = self._tensor(buffer.observations.reshape(n, *buffer.obs_shape))
         actions = self._tensor(buffer.actions.reshape(n, -1))
         with th.no_grad():
             _, log_pi, _ = self.policy.evaluate_actions(obs, actions)
-        check_finite(log_pi.cpu().numpy(), "log-probabilities of the rollout's actions (clip_range)")
-        buffer.log_probs = log_pi.cpu().numpy().reshape(buffer.buffer_size, buffer.n_envs).astype(np.float32)
+        return obs, actions, log_pi
+
+    def _store_old_log_probs(self) -> None:
+        """``log pi_old`` of every stored action under the policy as it is now, before the update (for
+        ``clip_range``). The rollout's own ``log_probs`` are those of zeta's sample, which is not the stored
+        action where psi played."""
+        buffer = self.rollout_buffer
+        log_pi = self._stored_action_log_probs()[2].cpu().numpy()
+        check_finite(log_pi, "log-probabilities of the rollout's actions (clip_range)")
+        buffer.log_probs = log_pi.reshape(buffer.buffer_size, buffer.n_envs).astype(np.float32)
 
     def _log_train(self, logs: dict[str, list[float]], sl_loss: float) -> None:
         buffer = self.rollout_buffer

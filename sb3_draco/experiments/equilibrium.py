@@ -937,6 +937,18 @@ def _check_int(name: str, value: Any, low: int) -> int:
     return int(value)
 
 
+def _check_hyperparams(hyperparams: Mapping[str, Any] | None) -> dict[str, Any]:
+    """A deep copy of the user's extra hyperparameters (``{}`` for ``None``); a ``TypeError`` for a non-mapping."""
+    if hyperparams is not None and not isinstance(hyperparams, Mapping):
+        raise TypeError(f"hyperparams of type {type(hyperparams).__name__} is invalid: must be a mapping")
+    return copy.deepcopy(dict(hyperparams or {}))
+
+
+def _default_centred_actions(name: str, centred_actions: bool | None) -> bool:
+    """``None`` -> centre stock SB3 Gaussian policies (mean starts at 0), not DRACO2 (it centres on the Box)."""
+    return not name.startswith("draco2-") if centred_actions is None else centred_actions
+
+
 def run_equilibrium_check(
     check: str | EquilibriumCheck,
     algo: str,
@@ -977,14 +989,11 @@ def run_equilibrium_check(
     n_envs = _check_int("n_envs", n_envs, 1)
     n_eval = _check_int("n_eval", n_eval, 2)
     eval_seed = _check_int("eval_seed", eval_seed, 0)
-    if hyperparams is not None and not isinstance(hyperparams, Mapping):
-        raise TypeError(f"hyperparams of type {type(hyperparams).__name__} is invalid: must be a mapping")
-    params: dict[str, Any] = dict(CHECK_HYPERPARAMS.get((chk.name, name), {})) if tuned else {}
-    params.update(hyperparams or {})
-    params = copy.deepcopy(params)
+    extra = _check_hyperparams(hyperparams)
+    params: dict[str, Any] = copy.deepcopy(dict(CHECK_HYPERPARAMS.get((chk.name, name), {}))) if tuned else {}
+    params.update(extra)
     params.setdefault("device", "cpu")
-    if centred_actions is None:
-        centred_actions = not name.startswith("draco2-")
+    centred_actions = _default_centred_actions(name, centred_actions)
     learner_params = dict(params)
     initial_log_std = learner_params.pop(INITIAL_LOG_STD, None)
     start = time.perf_counter()

@@ -58,7 +58,10 @@ from sb3_draco.envs.metrics import (
 from sb3_draco.experiments.equilibrium import (
     CHECK_HYPERPARAMS,
     EQUILIBRIUM_CHECKS,
+    _check_hyperparams,
+    _check_int,
     _curve,
+    _default_centred_actions,
     _describe,
     _Progress,
     bid_utility,
@@ -580,12 +583,6 @@ class SelfPlayResult:
         ]
 
 
-def _check_int(name: str, value: Any, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-        raise ValueError(f"{name}={value!r} is invalid: must be an integer >= {low}")
-    return int(value)
-
-
 def run_selfplay_check(
     algo: str,
     steps: int = SELFPLAY_CHECK.default_steps,
@@ -630,12 +627,10 @@ def run_selfplay_check(
     n_eval = _check_int("n_eval", n_eval, 2)
     eval_seed = _check_int("eval_seed", eval_seed, 0)
     torch_threads = _check_int("torch_threads", torch_threads, 1)
-    if hyperparams is not None and not isinstance(hyperparams, Mapping):
-        raise TypeError(f"hyperparams of type {type(hyperparams).__name__} is invalid: must be a mapping")
+    extra = _check_hyperparams(hyperparams)
     params = selfplay_hyperparams(name, tuned=tuned)
-    params.update(copy.deepcopy(dict(hyperparams or {})))
-    if centred_actions is None:
-        centred_actions = not name.startswith("draco2-")
+    params.update(extra)
+    centred_actions = _default_centred_actions(name, centred_actions)
     engine_steps = -(-steps // n_games)
     label = name.split("-", 1)[-1]
     learners = tuple(
