@@ -27,7 +27,11 @@ no backoff, a reserve cap that cannot bind). Two vectorised steps share the stat
   dict is a copy of a template (a dict display of 18 fields costs as much as two numpy calls); cheap call forms
   throughout (the clip ufunc, ``fmin``/``fmax`` where they equal ``minimum``/``maximum``, 0-d operands instead
   of Python floats, the C functions behind ``np.dot``/``np.vdot``/``np.putmask`` without their dispatcher,
-  ``putmask`` instead of masked ufuncs, the score ufunc with its arguments bound, no module attribute lookups);
+  ``putmask`` instead of masked ufuncs, the score ufunc with its arguments bound, no module attribute lookups).
+  One game takes cheaper forms of the same operations: the best row by argmax, the scores computed from the
+  price result (NaN where not submitted: no negated mask), the cost terms and the winner's spread as matrix
+  products (where the sign of a zero cannot show), the winner index as a shared constant, the bankruptcy test
+  by argmin;
 * many games (:meth:`AuctionGame._step_paper`): the memory traffic counts. The winner's bookkeeping, sparse
   backoffs and bankruptcies go through flat indices (one winner per game, few seats) instead of products over
   every seat, masks are applied branch-free (data-dependent branches of ``np.where``/``copyto(where=)`` cost
@@ -53,6 +57,7 @@ from sb3_draco.envs.config import AuctionConfig
 from sb3_draco.envs.mechanisms import (
     SCORING_RULES,
     bind_score_into,
+    bind_score_of_price,
     critical_payment,
     resolve_scoring,
     score_into,
@@ -111,8 +116,9 @@ _right_shift, _bitwise_and = np.right_shift, np.bitwise_and
 _new, _setattr = object.__new__, object.__setattr__
 
 # Few-games money buffer: rows 0-10 the observed features (reserve and payoff since the last decision are money
-# rows), then the submitted floats (counted with the busy row 9) and the game payoff (money row 2).
-_RAW_SF, _RAW_GAME_PAYOFF = 11, 16
+# rows), then the submitted floats (counted with the busy row 9), ones (one game: the payoff's cost terms as a
+# product with the submitted row) and the game payoff (money row 2).
+_RAW_SF, _RAW_ONES, _RAW_GAME_PAYOFF = 11, 12, 16
 _RAW_ROWS = 17
 _RAW_ACC = slice(0, 17, 8)  # reserve, since, game payoff
 _RAW_SB = slice(11, 8, -2)  # submitted, busy
@@ -781,8 +787,30 @@ class AuctionGame:
         )
         # The winner's payoff term, payment and release step spread over the seats (reused buffer), seat-major in
         # memory like the rows they are added to (same memory order: plain calls).
-        spread = np.empty((3, *self._shape)).transpose(0, 2, 1)
-        self._fast_spread = (spread, tuple(spread))
+        spread_seat_major = np.empty((3, *self._shape))
+        spread = spread_seat_major.transpose(0, 2, 1)
+        self._fast_spread = (spread, tuple(spread), spread_seat_major.reshape(3, -1))
+        # One game: the payoff's cost terms and the winner's spread as matrix products, (cd, ci) . (submitted, 1)
+        # and (3, 1) x (1, n): each is one call where elementwise products and sums take two, or broadcast. A
+        # product's zeros are all +0.0 (elementwise ones have the sign of their factors), so they are used only
+        # where that sign cannot show: every payoff is nonzero before the winner's term (a carrying cost),
+        # payments are >= +0 (min_price is not -0.0), release steps are >= 1.
+        cfg = self._config
+        n = cfg.n_bidders
+        self._one_game_products = (
+            self._n_games == 1 and cfg.carrying_cost > 0 and math.copysign(1.0, cfg.min_price) > 0
+        )
+        self._cd_ci = np.array([[self._cost_delta, self._cost_idle]])
+        raw[:, _RAW_ONES] = 1.0
+        self._sf_ones = (raw[0, _RAW_SF : _RAW_ONES + 1, :, 0], raw[1, _RAW_SF : _RAW_ONES + 1, :, 0])
+        # One game, a built-in rule, no reserve price: the scores are computed from the price result (NaN where
+        # not submitted), see _step_fast.
+        self._score_of_price: Callable[[np.ndarray, np.ndarray], object] | None = None
+        if self._n_games == 1 and not self._nan_scores and cfg.reserve_price is None:
+            self._score_of_price = bind_score_of_price(self._rule, cfg.forward, cfg.min_price, self._dur.T)
+        self._nan_row = _constant((1, n), np.nan, np.float64)
+        self._winner_one = tuple(_constant((1,), k, np.int64) for k in range(n))
+        self._w_index0 = self._w_game[2, 0, ...]  # one game: the gathered winner index (0-d)
         self._fast_state = (self._rel0.T, self._rel1.T, self._pay_acc.T)
 
     def _publish(self) -> None:
@@ -899,22 +927,46 @@ class AuctionGame:
             r = self._reserve_price
             eligible = submit & ((price >= r) if self._forward else (price <= r))
         sf_n[...] = submit
-        # Not submitted: NaN in the price result; not eligible: -inf score (two cheap putmasks, no masked ufunc).
-        not_submit = _logical_not(submit)
-        not_eligible = not_submit if eligible is submit else _logical_not(eligible)
-
         # Winner: best score among eligible seats (the sentinel, column 0, when none), uniform random tie-break.
-        self._score_fast()
-        _putmask(masked, not_eligible, self._minus_inf0)
-        _max_reduce(*self._best_args)
-        best = self._best
-        won_x = _equal(masked_x, best)
-        # A tie somewhere, or a NaN best score (no best row: it could hide a tie elsewhere from the count).
-        if _count(won_x) != B or (self._nan_scores and np.isnan(best).any()):
-            won_x = self._break_ties(eligible.T, won_x.T).T
-        wf[...] = won_x
-        won = won_x[_SEATS]
-        n_win = B - int(_count(self._wf_sentinel))
+        score_of_price = self._score_of_price
+        if score_of_price is None:
+            # Not submitted: NaN in the price result; not eligible: -inf score (two putmasks, no masked ufunc).
+            not_submit = _logical_not(submit)
+            not_eligible = not_submit if eligible is submit else _logical_not(eligible)
+            self._score_fast()
+            _putmask(masked, not_eligible, self._minus_inf0)
+            price_out = price.copy()
+            _putmask(price_out, not_submit, self._nan0)
+        else:
+            # The price result first (NaN where not submitted): the built-in rules score its NaN prices NaN, and
+            # fmax turns them into -inf (no negated mask; fmax(x, -inf) is x for any other x).
+            price_out = self._nan_row.copy()
+            _putmask(price_out, submit, price)
+            score_of_price(price_out, masked)
+            _fmax(masked, self._minus_inf0, masked)
+        if B == 1:
+            # One game: the first best row by argmax (a third of the reduction's cost; NaN scores: the first NaN)
+            # and the seats' one-hot row by one comparison. The best row is unique iff the seats' count is 1 for a
+            # seat (i > 0) and 0 for the sentinel; anything else (ties, a NaN best, a seat tied with the sentinel)
+            # takes the exact path. The sentinel's one-hot entry stays 0: the gather only runs with a winner.
+            i = self._masked_flat.argmax()
+            best = self._masked_flat[i, ...]
+            won = _equal(masked, best)
+            n_win = 1 if i else 0
+            if _count(won) != n_win:
+                won = self._break_ties(eligible.T, _equal(masked_x, best).T).T[_SEATS]
+                n_win = int(_count(won))
+            wf_seats[...] = won
+        else:
+            _max_reduce(*self._best_args)
+            best = self._best
+            won_x = _equal(masked_x, best)
+            # A tie somewhere, or a NaN best score (no best row: it could hide a tie elsewhere from the count).
+            if _count(won_x) != B or (self._nan_scores and np.isnan(best).any()):
+                won_x = self._break_ties(eligible.T, won_x.T).T
+            wf[...] = won_x
+            won = won_x[_SEATS]
+            n_win = B - int(_count(self._wf_sentinel))
 
         # Payoff: carrying cost for all, joining + entry for participants, backoff cost, winner's payoff.
         if mask is None:
@@ -923,7 +975,9 @@ class AuctionGame:
             # Inactive games: busy, and book nothing.
             inactive_f = np.logical_not(mask).astype(np.float64)[:, None]
             cost_idle = np.where(mask, self._cost_idle, 0.0)[:, None]
-        if self._cost_delta:
+        if self._one_game_products and mask is None:  # (cd, ci) . (submitted, 1): two terms, ci != 0
+            payoff = _dot(self._cd_ci, self._sf_ones[1 - cur])
+        elif self._cost_delta:
             payoff = _multiply(sf_n, self._cd0)
             payoff += cost_idle
         else:
@@ -941,7 +995,8 @@ class AuctionGame:
                 _dot(self._q_flat, self._gather, self._w_out)
                 w = self._w_rows
             bid_w, d_w = w[0], w[1]
-            winner = w[2].astype(_I64)
+            # One game: the winner's index as a shared read-only array (no conversion of the gathered float).
+            winner = self._winner_one[int(self._w_index0)] if B == 1 else w[2].astype(_I64)
             wt0, wt1, wt2 = self._wt_rows
             cws = self._cws0
             if self._sp:  # the runner-up: the best eligible score but the winner's (the sentinel stays)
@@ -979,8 +1034,11 @@ class AuctionGame:
             _add(d_w, s_next, wt2)
             # Per seat: the winner's payoff term, payment and release step in one product. fmax is maximum here
             # (release steps are finite and >= +0).
-            spread, spread_rows = self._fast_spread
-            _multiply(wf_seats, wt_b, spread)
+            spread, spread_rows, spread_flat = self._fast_spread
+            if self._one_game_products:  # the outer product of the winner's terms and its one-hot row
+                _dot(self._wt, wf_seats, spread_flat)
+            else:
+                _multiply(wf_seats, wt_b, spread)
             _add(payoff, spread_rows[0], payoff)
             pay_seat = spread_rows[1].copy()  # a result: the buffer is reused
             _add(pay_acc, pay_seat, pay_acc)
@@ -1002,7 +1060,13 @@ class AuctionGame:
         _add(reserve, payoff, reserve_n)
         _add(since, payoff, since_n)
         _add(game_acc, payoff, self._fast_money[1 - cur][2])
-        any_bankrupt = bool(self._finite_reserve and _count(_less_equal(reserve_n, self._zero0)))
+        if not self._finite_reserve:
+            any_bankrupt = False
+        elif B == 1:  # the smallest reserve by argmin: cheaper than a comparison and a count
+            flat = self._acc_reserve_flat[1 - cur]
+            any_bankrupt = bool(flat[flat.argmin()] <= 0.0)
+        else:
+            any_bankrupt = bool(_count(_less_equal(reserve_n, self._zero0)))
 
         # Backoff for k steps: released at s + k.
         if self._backoff_possible and _count(backoff):
@@ -1084,8 +1148,6 @@ class AuctionGame:
         scale_t, obs_out, obs64 = self._fast_obs
         _multiply(feat_n, scale_t, obs_out)
         self._obs_bn = obs = obs64.astype(_F32)
-        price_out = price.copy()
-        _putmask(price_out, not_submit, self._nan0)  # NaN where not submitted
 
         res["obs"] = obs
         res["payoff"] = payoff

@@ -20,6 +20,7 @@ __all__ = [
     "SCORING_RULES",
     "ScoringRule",
     "bind_score_into",
+    "bind_score_of_price",
     "critical_payment",
     "paper_win_payoff",
     "register_scoring_rule",
@@ -192,6 +193,24 @@ def bind_score_into(
             return functools.partial(np.divide, duration, price, out)
     write = score_into(rule, forward, min_price)
     return lambda: write(price, duration, out)
+
+
+def bind_score_of_price(
+    rule: ScoringRule, forward: bool, min_price: float, duration: np.ndarray
+) -> Callable[[np.ndarray, np.ndarray], object]:
+    """``score_into(rule, forward, min_price)`` with ``duration`` bound: ``f(price, out)`` writes the scores of
+    ``price`` into ``out``; same numbers. For the built-in rules a NaN price scores NaN (no floating-point
+    exception).
+
+    :param rule: the scoring rule
+    :param forward: the auction direction
+    :param min_price: the smallest finite price the caller passes
+    :param duration: the durations to score (read at call time)
+    """
+    if rule.score is _service_per_price_score and not forward and min_price >= _PRICE_FLOOR:
+        return functools.partial(np.divide, duration)  # one ufunc call, no Python frame
+    write = score_into(rule, forward, min_price)
+    return lambda price, out: write(price, duration, out)
 
 
 def _masked_score_into(rule: ScoringRule, forward: bool, min_price: float) -> ScoreIntoFn:

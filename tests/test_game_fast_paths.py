@@ -3,7 +3,8 @@
 The golden trajectories (tests/test_game_golden.py) pin the numbers; these tests name the cases the shortcuts
 single out, so that a failure says which one broke: the bound score call of mechanisms.bind_score_into, the
 winner gather written straight into the market memory when every game has a winner (and not when some game has
-none), the clip in the actions' own layout with the price cap applied after it, and the copied result dict.
+none), the clip in the actions' own layout with the price cap applied after it, the copied result dict, and the
+one-game forms (checked against game 0 of two identical games, and on ties and steps without bids).
 """
 
 from __future__ import annotations
@@ -131,3 +132,60 @@ def test_every_result_has_its_own_fields() -> None:
     assert vars(eventful) is not vars(quiet)
     assert list(vars(quiet)) == list(STEP_RESULT_FIELDS)
     assert eventful.bankrupt.any()  # unchanged by the later step
+
+
+def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    return a.dtype == b.dtype and a.shape == b.shape and _bits(a) == _bits(b)
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        AuctionConfig.paper_fp,
+        AuctionConfig.paper_sp,
+        lambda: AuctionConfig.paper_fp(direction="forward", scoring="price", backoff_cost=0.5),
+        lambda: AuctionConfig.paper_fp(carrying_cost=0.0, initial_reserve=9.0),  # elementwise products
+        lambda: AuctionConfig.paper_sp(reserve_price=3.0),  # scores through the negated mask
+    ],
+)
+def test_one_game_is_game_zero_of_two_identical_games(make: object) -> None:
+    """One game takes its own shortcuts (the best row by argmax, the scores of the NaN price result, the cost
+    terms and the winner's spread as matrix products, the winner index as a constant, the bankruptcy test by
+    argmin); every result field, bit for bit, is that of game 0 of two games fed the same actions. Paper mode
+    with continuous prices inside the bounds draws nothing (no ties), so the two engines stay comparable."""
+    cfg = make()  # type: ignore[operator]
+    one, two = AuctionGame(cfg, n_games=1, seed=3), AuctionGame(cfg, n_games=2, seed=3)
+    one.reset(), two.reset()
+    rng = np.random.default_rng(5)
+    n, winners, bankrupt = cfg.n_bidders, 0, 0
+    for _ in range(300):
+        a = np.empty((1, n, 3))
+        a[..., 0] = rng.random((1, n)) * 1.2 - 0.1
+        a[..., 1] = 0.5 + rng.random((1, n)) * 9.0  # continuous, never clipped: no tied scores
+        a[..., 2] = rng.integers(0, 7, (1, n))
+        a[0, ~one.state.free[0]] = np.nan  # ignored rows may hold anything
+        r1, r2 = one.step(a), two.step(np.concatenate([a, a]))
+        for name in STEP_RESULT_FIELDS:
+            assert _same_bits(getattr(r1, name), getattr(r2, name)[:1]), name
+        winners += int(r1.winner[0] >= 0)
+        bankrupt += int(r1.bankrupt.any())
+    assert _same_bits(one.observe(), two.observe()[:1])
+    assert 0 < winners < 300 and bankrupt > 0  # both branches of the winner and the bankruptcy test ran
+
+
+def test_one_game_ties_and_no_bids_take_the_exact_path() -> None:
+    """Two seats tied at the best score share the wins (uniform draw); without bids nobody wins."""
+    cfg = AuctionConfig.paper_fp(n_bidders=3, initial_reserve=math.inf)
+    wins = np.zeros(3, dtype=int)
+    for seed in range(60):  # the first step of a game: every seat free, seats 0 and 1 tied at the best score
+        g = AuctionGame(cfg, n_games=1, seed=seed)
+        g.reset()
+        r = g.step(_actions([[1.0, 1.0, 1.0]], [[2.0, 2.0, 9.0]], 1.0))
+        assert r.winner[0] in (0, 1) and r.won[0].sum() == 1
+        wins += r.won[0]
+    assert wins[2] == 0 and min(wins[0], wins[1]) > 15
+    for _ in range(3):  # until every seat is free
+        g.step(_actions([[0.0, 0.0, 0.0]], [[1.0, 1.0, 1.0]]))
+    r = g.step(_actions([[0.0, 0.0, 0.0]], [[1.0, 1.0, 1.0]]))  # everybody backs off
+    assert r.winner.tolist() == [-1] and math.isnan(r.clearing_price[0]) and np.isnan(r.price).all()
+    assert not r.won.any() and r.payment.tolist() == [[0.0, 0.0, 0.0]]
