@@ -19,6 +19,7 @@ from sb3_draco.envs.game import STEP_RESULT_FIELDS, AuctionGame
 from sb3_draco.envs.mechanisms import (
     SCORING_RULES,
     bind_score_into,
+    bind_score_of_price,
     register_scoring_rule,
     score_into,
 )
@@ -51,6 +52,26 @@ def test_bound_scores_equal_score_into_bit_for_bit(name: str, forward: bool, min
     score_into(rule, forward, min_price)(price, duration, expected)
     write()
     assert _bits(out) == _bits(expected)
+
+
+@pytest.mark.parametrize("name", ["price", "duration_per_price"])
+@pytest.mark.parametrize("forward", [True, False])
+@pytest.mark.parametrize("min_price", [0.0, 0.1])
+def test_scores_of_a_price_argument_equal_score_into_and_keep_nan(
+    name: str, forward: bool, min_price: float
+) -> None:
+    rng = np.random.default_rng(1)
+    price = (min_price + 10 * rng.random(24)).reshape(4, 6)
+    price[1, 2] = price[3, 0] = np.nan  # not submitted: the one-game step scores its NaN price result
+    duration = np.floor(1 + rng.random((4, 6)) * 5)
+    rule = SCORING_RULES[name]
+    expected = np.empty_like(price)
+    with np.errstate(all="raise"):  # NaN prices raise no floating-point exception
+        score_into(rule, forward, min_price)(price, duration, expected)
+        out = np.full_like(price, 7.0)
+        bind_score_of_price(rule, forward, min_price, duration)(price, out)
+    assert _bits(out) == _bits(expected)
+    assert np.isnan(out[1, 2]) and np.isnan(out[3, 0]) and np.isfinite(np.delete(out, [8, 18])).all()
 
 
 def test_bound_scores_of_a_user_rule_call_it() -> None:
