@@ -565,6 +565,7 @@ class AuctionGame:
         self._cd0, self._ci0 = np.array(self._cost_delta), np.array(self._cost_idle)
         self._idle_payoff = float(np.add(0.0, self._ci0))  # 0 + idle, as the many-games step computes it
         self._cws0, self._bc0 = np.array(self._cost_win_submit), np.array(self._backoff_cost)
+        self._setup_one_game()
         self._zero0, self._one0 = np.zeros(()), np.ones(())
         self._nan0, self._minus_inf0 = np.array(np.nan), np.array(-np.inf)
         self._ones_n = np.ones(n)
@@ -666,6 +667,26 @@ class AuctionGame:
         self._score_fast = bind_score_into(
             self._rule, cfg.forward, cfg.min_price, self._price.T, self._dur.T, self._masked_seats.T
         )
+
+    def _setup_one_game(self) -> None:
+        """The constants of the one-game forms of the few-games step (``n_games == 1``; see ``_step_fast``)."""
+        cfg = self._config
+        one = self._fast and self._n_games == 1
+        # The payoff's cost terms and the winner's spread as matrix products, (cd, ci) . (submitted, 1) and
+        # (3, 1) x (1, n): each is one call where elementwise products and sums take two, or broadcast. A product's
+        # zeros are all +0.0 (elementwise ones have the sign of their factors), so they are used only where that
+        # sign cannot show: every payoff is nonzero before the winner's term (a carrying cost), payments are >= +0
+        # (min_price is not -0.0), release steps are >= 1.
+        self._one_game_products = one and cfg.carrying_cost > 0 and math.copysign(1.0, cfg.min_price) > 0
+        self._cd_ci = np.array([[self._cost_delta, self._cost_idle]])
+        # A built-in rule without reserve price: the scores are computed from the price result (NaN where not
+        # submitted).
+        self._score_of_price: Callable[[np.ndarray, np.ndarray], object] | None = None
+        if one and not self._nan_scores and cfg.reserve_price is None:
+            self._score_of_price = bind_score_of_price(self._rule, cfg.forward, cfg.min_price, self._dur.T)
+        # The winner index as a shared read-only array, read off the gathered index (0-d view).
+        self._winner_one = tuple(_constant((1,), k, np.int64) for k in range(cfg.n_bidders))
+        self._w_index0 = self._w_game[2, 0, ...] if one else np.zeros(())
 
     def _init_state(self) -> None:
         cfg = self._config
@@ -790,27 +811,9 @@ class AuctionGame:
         spread_seat_major = np.empty((3, *self._shape))
         spread = spread_seat_major.transpose(0, 2, 1)
         self._fast_spread = (spread, tuple(spread), spread_seat_major.reshape(3, -1))
-        # One game: the payoff's cost terms and the winner's spread as matrix products, (cd, ci) . (submitted, 1)
-        # and (3, 1) x (1, n): each is one call where elementwise products and sums take two, or broadcast. A
-        # product's zeros are all +0.0 (elementwise ones have the sign of their factors), so they are used only
-        # where that sign cannot show: every payoff is nonzero before the winner's term (a carrying cost),
-        # payments are >= +0 (min_price is not -0.0), release steps are >= 1.
-        cfg = self._config
-        n = cfg.n_bidders
-        self._one_game_products = (
-            self._n_games == 1 and cfg.carrying_cost > 0 and math.copysign(1.0, cfg.min_price) > 0
-        )
-        self._cd_ci = np.array([[self._cost_delta, self._cost_idle]])
+        # One game: the payoff's cost terms as a product with the submitted and ones rows (see _setup_one_game).
         raw[:, _RAW_ONES] = 1.0
         self._sf_ones = (raw[0, _RAW_SF : _RAW_ONES + 1, :, 0], raw[1, _RAW_SF : _RAW_ONES + 1, :, 0])
-        # One game, a built-in rule, no reserve price: the scores are computed from the price result (NaN where
-        # not submitted), see _step_fast.
-        self._score_of_price: Callable[[np.ndarray, np.ndarray], object] | None = None
-        if self._n_games == 1 and not self._nan_scores and cfg.reserve_price is None:
-            self._score_of_price = bind_score_of_price(self._rule, cfg.forward, cfg.min_price, self._dur.T)
-        self._nan_row = _constant((1, n), np.nan, np.float64)
-        self._winner_one = tuple(_constant((1,), k, np.int64) for k in range(n))
-        self._w_index0 = self._w_game[2, 0, ...]  # one game: the gathered winner index (0-d)
         self._fast_state = (self._rel0.T, self._rel1.T, self._pay_acc.T)
 
     def _publish(self) -> None:
@@ -940,7 +943,7 @@ class AuctionGame:
         else:
             # The price result first (NaN where not submitted): the built-in rules score its NaN prices NaN, and
             # fmax turns them into -inf (no negated mask; fmax(x, -inf) is x for any other x).
-            price_out = self._nan_row.copy()
+            price_out = self._quiet[2].copy()  # the NaN constant (1, n)
             _putmask(price_out, submit, price)
             score_of_price(price_out, masked)
             _fmax(masked, self._minus_inf0, masked)
