@@ -3,7 +3,10 @@
 Prints, in one run: microseconds per joint step of one 6-bidder paper game (n_games=1), nanoseconds per
 game-step at n_games = 1, 64, 1024, 16384 (paper FP and textbook SP), subset stepping (a random 70 % of the games
 active per step), ``BidderEnv.step`` with scripted opponents, then the targets, as Markdown tables for
-docs/benchmarks.md.
+docs/benchmarks.md. A gymnasium CartPole-v1 step with ``action_space.sample()`` is timed in the single game's
+repeats: the anchors (auction-theory-anchors.md, 3.1) measured it at 10.4 us on the machine the targets come
+from, so its time here says how fast this host is against that machine, and roughly what the single game
+would take there (roughly: Python-bound and numpy-call-bound code do not slow down alike on a loaded host).
 
 Method: random actions (and masks) are precomputed outside the timed loop; one warm-up pass; every measurement
 is repeated, and each repeat is interleaved with a *baseline*: the time of one plain numpy call,
@@ -54,6 +57,9 @@ from sb3_draco.envs.game import AuctionGame
 
 TARGET_SINGLE_US = 20.0  # us per joint step, one 6-bidder paper game
 TARGET_BATCH_NS = 300.0  # ns per game-step at n_games >= 1024
+# The anchors' measured gymnasium CartPole-v1 step with action_space.sample() (auction-theory-anchors.md, 3.1):
+# timed here alongside the single game, it says how fast this host is against the machine the targets came from.
+ANCHOR_CARTPOLE_US = 10.4
 ROOT = Path(__file__).resolve().parents[1]
 ENGINE_FILES = ("game.py", "mechanisms.py", "original_rules.py", "observation.py")
 REF_PACKAGE = "engine_ref"
@@ -187,6 +193,23 @@ def time_engine(
 ) -> Figure:
     """Seconds per joint step (all games); with ``active_share``, a random mask with that share is passed."""
     return measure(engine_run(AuctionGame, cfg, n_games, steps, active_share), steps, repeats)
+
+
+def cartpole_run(steps: int) -> Callable[[], None]:
+    """``steps`` gymnasium CartPole-v1 steps with ``action_space.sample()`` (the anchors' host-speed workload)."""
+    import gymnasium as gym
+
+    env = gym.make("CartPole-v1")
+    env.reset(seed=0)
+    env.action_space.seed(0)
+
+    def run() -> None:
+        for _ in range(steps):
+            _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+            if terminated or truncated:
+                env.reset()
+
+    return run
 
 
 def time_bidder_env(steps: int, repeats: int) -> Figure | str:
@@ -355,18 +378,41 @@ def main(argv: list[str] | None = None) -> int:
     ] = []  # name, unit, best, median, baseline ns, norm
     compared: list[tuple[str, str, Figure, Figure, float]] = []  # name, unit, reference, current, scale
 
+    host: list[Figure] = []  # CartPole-v1, timed in the single game's repeats
+
     def timed(
-        name: str, unit: str, cfg: AuctionConfig, n_games: int, scale: float, share: float | None
+        name: str,
+        unit: str,
+        cfg: AuctionConfig,
+        n_games: int,
+        scale: float,
+        share: float | None,
+        with_host: bool = False,
     ) -> Figure:
         steps = steps_for(n_games)
         runs = [engine_run(AuctionGame, cfg, n_games, steps, share)]
         if reference is not None:
             runs.append(engine_run(reference, cfg, n_games, steps, share))
+        if with_host:
+            runs.append(cartpole_run(steps))
         figs = measure_many(runs, steps, args.repeats)
         fig = figs[0]
         rows.append((name, unit, fig.best * scale, fig.median * scale, fig.baseline * 1e9, fig.normalised))
         if reference is not None:
             compared.append((name, unit, figs[1], fig, scale))
+        if with_host:
+            cart = figs[-1]
+            host.append(cart)
+            rows.append(
+                (
+                    "gymnasium CartPole-v1 step + action_space.sample() (host speed)",
+                    "us / step",
+                    cart.best * 1e6,
+                    cart.median * 1e6,
+                    cart.baseline * 1e9,
+                    cart.normalised,
+                )
+            )
         return fig
 
     single = timed(
@@ -376,6 +422,7 @@ def main(argv: list[str] | None = None) -> int:
         1,
         1e6,
         None,
+        with_host=True,
     )
     batch: dict[tuple[str, int], Figure] = {}
     for label, cfg in (("paper FP", AuctionConfig.paper_fp()), ("textbook SP", AuctionConfig.textbook_sp())):
@@ -465,6 +512,15 @@ def main(argv: list[str] | None = None) -> int:
             f"| {name} | {fig.best * scale:.3g} | {fig.median * scale:.3g} | {target:g} | {ratio:.2f} | "
             f"{in_calls:.0f} | {'yes' if ratio <= 1 else 'no'} |"
         )
+    factor = host[0].best * 1e6 / ANCHOR_CARTPOLE_US
+    print()
+    print(
+        f"Host speed: CartPole-v1 takes {host[0].best * 1e6:.3g} us per step here (best repeat, timed alongside the"
+    )
+    print(
+        f"single game) against {ANCHOR_CARTPOLE_US:g} us on the anchors' machine: this host is {factor:.2f}x that "
+        f"machine's time, so the single game would take about {single.best * 1e6 / factor:.3g} us there."
+    )
     if args.instructions:
         print_instructions(args.compare)
     return 0
