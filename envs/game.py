@@ -587,7 +587,6 @@ class AuctionGame:
         self._length = cfg.game_length
         self._g32 = np.zeros((4, B), dtype=np.float32)
         self._time32 = np.zeros(B, dtype=np.float32)
-        self._scale_game_b = self._scale_game[:, :, None]
         self._g32_b = self._g32[:, None, :]
         # Shared read-only results for the steps where nothing happens (saves allocations on the hot path).
         self._c_false = _constant((n, B), False, bool)
@@ -634,7 +633,6 @@ class AuctionGame:
         # The few-games step's (n_games, n_bidders) views of the persistent seat-major arrays.
         # alpha is not clipped by the few-games step: a threshold 0 is -inf there (clip(alpha) >= 0 always).
         thr_f = np.where(self._thr > 0, self._thr, -np.inf)
-        self._max_price0 = np.array(float(cfg.max_price))
         lo_f = np.array([-np.inf, cfg.min_price, 1.0])[:k, None, None]
         hi_f = np.empty((k, n, B))
         hi_f[0], hi_f[1] = np.inf, cfg.max_price
@@ -731,7 +729,6 @@ class AuctionGame:
         self._acc_reserve_flat = (acc[0, 0].reshape(-1), acc[1, 0].reshape(-1))
         self._acc_views = (acc[0], acc[1])
         self._acc_rows = ((acc[0, 0], acc[0, 1], acc[0, 0:2]), (acc[1, 0], acc[1, 1], acc[1, 0:2]))
-        self._acc_rows_t = (acc[0, 0].T, acc[1, 0].T)  # reserves, (n_games, n_bidders)
         self._r_min = float(
             cfg.initial_reserve
         )  # smallest reserve (the price cap cannot bind above max_price)
@@ -751,7 +748,6 @@ class AuctionGame:
             self._game.fill(0.0)
         else:
             self._game = np.zeros((4, B))
-        self._game_b = self._game[:, None, :]
         self._game_col = self._game[:, :, None]  # (4, B, 1): per seat in the few-games layout
         self._game_counts, self._game_pd = self._game[0:2], self._game[2:4]
         # Clocks: Python ints while every game is at the same step (the fast path), else per-game arrays.
@@ -787,7 +783,7 @@ class AuctionGame:
         ).transpose(2, 1, 0)[:, :, lo:]
         self._fast_parity = tuple(
             (
-                raw[p, _RAW_ACC].transpose(0, 2, 1),  # money (3, B, n)
+                raw[p, _RAW_GAME_PAYOFF].T,  # game payoff
                 raw[p, 0].T,  # reserve
                 raw[p, _F_LAST_PAYOFF].T,  # since
                 raw[p, _F_OCCUPIED].T,  # busy
@@ -801,11 +797,6 @@ class AuctionGame:
             for p in (0, 1)
         )
         self._fast_obs = (scale_t, out, self._obs64_out)
-        # Money rows of each parity, (n_games, n_bidders): reserve, payoff since the last decision, game payoff (three
-        # plain additions cost less than one broadcast over the stacked rows).
-        self._fast_money = tuple(
-            (raw[p, 0].T, raw[p, _F_LAST_PAYOFF].T, raw[p, _RAW_GAME_PAYOFF].T) for p in (0, 1)
-        )
         # The winner's payoff term, payment and release step spread over the seats (reused buffer), seat-major in
         # memory like the rows they are added to (same memory order: plain calls).
         spread_seat_major = np.empty((3, *self._shape))
@@ -866,10 +857,10 @@ class AuctionGame:
         alpha, price, dur, thr, masked_x, masked, wf, wf_seats, tmp, bo_c, wt_b = self._fast_views
         rel0, rel1, pay_acc = self._fast_state
         cur = self._cur
-        _, _, since, busy, _, _, _, _, _, _ = self._fast_parity[cur]
-        _, reserve_n, since_n, busy_n, sf_n, sb_n, game_n, time_n, value_n, feat_n = self._fast_parity[
-            1 - cur
-        ]
+        game_acc, reserve, since, busy, _, _, _, _, _, _ = self._fast_parity[cur]
+        game_acc_n, reserve_n, since_n, busy_n, sf_n, sb_n, game_n, time_n, value_n, feat_n = (
+            self._fast_parity[1 - cur]
+        )
         # Load the read columns, seat-major, clipped to the documented ranges (see the finite test in step): price
         # to [min_price, max_price], then at most the reserve (min(clip(x), r) is clip(x) with the bound
         # min(max_price, r): min is exact), duration to [1, max]. These bounds are > 0, so the clip's numbers are
@@ -891,7 +882,7 @@ class AuctionGame:
             _clip(a, lo_a, hi_a, clipped)
             view[...] = clipped_read
         if self._finite_reserve:
-            _fmin(price, self._acc_rows_t[cur], price)
+            _fmin(price, reserve, price)
         if self._zero_price_floor:
             _add(price, self._zero0, price)
         if self._dur_action:
@@ -1057,12 +1048,12 @@ class AuctionGame:
             pay_seat = self._quiet[0]
             clearing_out = self._c_nan_b
 
-        # Money: since (reset where the seat decides), reserve, game payoff; the next buffer gets the sums.
+        # Money: since (reset where the seat decides), reserve, game payoff; the next buffer gets the sums, row by
+        # row (three plain additions cost less than one broadcast over the stacked rows).
         _multiply(since, busy if mask is None else _fmax(busy, inactive_f), since)
-        reserve, _, game_acc = self._fast_money[cur]
         _add(reserve, payoff, reserve_n)
         _add(since, payoff, since_n)
-        _add(game_acc, payoff, self._fast_money[1 - cur][2])
+        _add(game_acc, payoff, game_acc_n)
         if not self._finite_reserve:
             any_bankrupt = False
         elif B == 1:  # the smallest reserve by argmin: cheaper than a comparison and a count
