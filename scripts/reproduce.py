@@ -7,8 +7,11 @@ process each). Interrupted runs are resumed (checkpoints every 500 steps). At th
 (``sb3_draco.population.claims``) and written to ``OUT/claims.md`` / ``claims.json``, with the
 payoff-vs-fairness comparison plots.
 
+Every DRACO2 learner uses ``preset="paper"`` (the paper's settings; ``--draco2-preset none``: the library's
+defaults).
+
 Run: ``python scripts/reproduce.py [--seeds 5] [--original-seeds 3] [--steps 1500] [--n-games 16] [--workers 2]
-[--out runs/reproduction]``.
+[--out runs/reproduction] [--draco2-preset paper]``.
 """
 
 from __future__ import annotations
@@ -30,9 +33,27 @@ SCENARIOS = (
 )
 
 
+def _preset_files(name: str, args: argparse.Namespace) -> list[str]:
+    """``--hyperparams`` files that give every DRACO2 learner of the scenario ``preset=args.draco2_preset``."""
+    if args.draco2_preset == "none":
+        return []
+    import yaml
+
+    from sb3_draco.population import get_scenario
+
+    files = []
+    for algo in sorted({ls.algo for ls in get_scenario(name).learners if ls.algo.startswith("draco2")}):
+        path = Path(args.out) / "presets" / f"{algo}-{args.draco2_preset}.yaml"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(yaml.safe_dump({"algo": algo, "hyperparams": {"preset": args.draco2_preset}}))
+        files += ["--hyperparams", str(path)]
+    return files
+
+
 def _train(name: str, rules: str, args: argparse.Namespace) -> int:
     folder = Path(args.out) / (name if rules == "paper" else f"{name}-original")
     cmd = [sys.executable, "-m", "sb3_draco.cli", "train", "--scenario", name, "--rules", rules]
+    cmd += _preset_files(name, args)
     # The original-rules run only shows how far the two rule sets lie apart: fewer seeds suffice.
     seeds = args.seeds if rules == "paper" else min(args.seeds, args.original_seeds)
     cmd += ["--steps", str(args.steps), "--seeds", str(seeds), "--n-games", str(args.n_games)]
@@ -55,7 +76,18 @@ def main() -> int:
     parser.add_argument("--original-seeds", type=int, default=3, help="seeds of the rules='original' run")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", default="runs/reproduction")
+    parser.add_argument(
+        "--draco2-preset",
+        default="paper",
+        help="DRACO2 preset of every DRACO2 learner ('paper': the paper's settings; 'none': the library defaults)",
+    )
     args = parser.parse_args()
+    from sb3_draco.draco2.presets import PRESETS
+
+    if args.draco2_preset != "none" and args.draco2_preset not in PRESETS:
+        parser.error(
+            f"--draco2-preset must be one of {sorted(PRESETS)} or 'none', got {args.draco2_preset!r}"
+        )
     with ThreadPoolExecutor(args.workers) as pool:
         codes = list(pool.map(lambda sr: _train(sr[0], sr[1], args), SCENARIOS))
     if any(codes):

@@ -461,7 +461,10 @@ def test_fsp_mask_correction_zeroes_psi_rows() -> None:
 
 def test_fsp_importance_correction_and_harmonic_eta() -> None:
     model = DRACO2(
-        "MlpPolicy", vec_env(1), variant="sht", **tiny_kwargs("MlpPolicy", fsp_correction="importance")
+        "MlpPolicy",
+        vec_env(1),
+        variant="sht",
+        **tiny_kwargs("MlpPolicy", fsp_correction="importance", eta_schedule="harmonic"),
     )
     model.learn(48)
     values = model.logger.name_to_value
@@ -522,7 +525,12 @@ class CreditProbe(BaseCallback):
         model = self.model
         assert isinstance(model, DRACO2)
         buf = model.rollout_buffer
-        self.multipliers.append(model._credit_multipliers(buf, buf.scaled_payoffs.astype(np.float64), {}))
+        with th.no_grad():
+            phi = model.phi(th.as_tensor(buf.observations.reshape(-1, *buf.obs_shape)))
+        phi = phi.reshape(buf.buffer_size, buf.n_envs, -1)
+        self.multipliers.append(
+            model._credit_multipliers(buf, buf.scaled_payoffs.astype(np.float64), {}, phi)
+        )
 
 
 def test_credit_multipliers_are_one_under_uniform_attention() -> None:

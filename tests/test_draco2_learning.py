@@ -6,9 +6,11 @@ The action is the shading factor of the registered env (``price = a * 1.5 * valu
 the policy mean starts at the centre of the Box, ``a = 0.5``, i.e. shading 0.75).
 
 What it took (see docs/draco2.md, "Results"): a small initial std (``log_diag_init=-2``), the paper's one-step
-TD error (``gae_lambda=0``), 8 envs with rollouts of 64 steps, a learning rate decaying linearly from 1e-3
-to 0, and a constant FSP mixing ``eta=0.5``. With the default harmonic schedule ``256 / (256 + t)`` the best
-response is played in fewer than 2 % of the decisions after 20k decisions, so it barely learns.
+TD error (``gae_lambda=0``), 8 envs with rollouts of 64 steps and a learning rate decaying linearly from 1e-3
+to 0; the FSP mixing is the default (constant ``eta = 0.9``).
+
+The second test is the paper's FP game as a new user meets it: DRACO2 with its defaults on one seat against the
+tuning objective's fixed scripted field (:mod:`sb3_draco.experiments.single_seat`).
 """
 
 from __future__ import annotations
@@ -88,7 +90,6 @@ def test_learns_truthful_bidding_in_second_price(variant: str) -> None:
         n_steps=64,
         learning_rate=lambda progress: 1e-3 * progress,
         gae_lambda=0.0,
-        eta_schedule=0.5,
         policy_kwargs={"log_diag_init": -2.0},
         seed=0,
         device="cpu",
@@ -109,3 +110,18 @@ def test_learns_truthful_bidding_in_second_price(variant: str) -> None:
     )
     assert abs(slope - 1.0) <= 0.10, f"bid/value slope {slope:.3f} not within 10% of 1"
     assert eps < 0.05, f"relative utility loss {eps:.4f} >= 0.05"
+
+
+@pytest.mark.slow
+def test_defaults_learn_the_single_seat_paper_game() -> None:
+    """40k decisions against two random bidders, linear shading 0.5 and 0.8 and a truthful one. The defaults'
+    played payoff per game, 655-720 on seeds 0-2 (A2C: 750-758), must clear 550; DRACO2 with the former defaults
+    played -87 there and starts near 0, so a non-learner cannot pass."""
+    from sb3_draco.experiments.single_seat import run_single_seat
+
+    result = run_single_seat("draco2-dra", seed=0, steps=40_000)
+    payoff, curve = result["last20"]["payoff_per_game"], result["curve"]
+    print(f"\nDRACO2-dra defaults, single seat: {payoff:.1f} per game, curve {[round(c) for c in curve]}")
+    assert payoff is not None and payoff > 550, f"played payoff {payoff} per game <= 550"
+    assert result["last20"]["bankrupt_per_game"] < 1.5
+    assert curve[-1] > curve[0] + 200, f"no learning between the first and the last fifth: {curve}"

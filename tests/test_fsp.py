@@ -276,17 +276,21 @@ def test_choose_frequency_and_rows() -> None:
 def test_choose_counter_and_seed() -> None:
     a, b = FSPMixer(2, 1, eta="inverse", seed=3), FSPMixer(2, 1, eta="inverse", seed=3)
     obs, zeta = np.zeros((5, 2)), np.zeros((5, 1))
+    # One call is one step of 5 parallel games: all five rows are at game step 1.
     choice = a.choose_torch(th.as_tensor(obs), th.as_tensor(zeta))
-    np.testing.assert_allclose(choice.eta.numpy(), [1, 1 / 2, 1 / 3, 1 / 4, 1 / 5], rtol=1e-6)
-    assert bool(choice.is_best_response[0])  # eta_1 = 1
-    assert a.num_decisions == 5 and a.num_best_responses == int(choice.is_best_response.sum())
+    np.testing.assert_allclose(choice.eta.numpy(), [1.0] * 5, rtol=1e-6)
+    assert bool(choice.is_best_response.all())  # eta_1 = 1
+    assert (a.num_steps, a.num_decisions, a.num_best_responses) == (1, 5, 5)
+    second = a.choose_torch(th.as_tensor(obs), th.as_tensor(zeta))
+    np.testing.assert_allclose(second.eta.numpy(), [1 / 2] * 5, rtol=1e-6)
+    b.choose_torch(th.as_tensor(obs), th.as_tensor(zeta))
     b.choose_torch(th.as_tensor(obs), th.as_tensor(zeta))
     for _ in range(3):
         pa, ba = a.choose(obs, zeta)
         pb, bb = b.choose(obs, zeta)
         np.testing.assert_array_equal(pa, pb)
         np.testing.assert_array_equal(ba, bb)
-    assert a.num_decisions == 20
+    assert (a.num_steps, a.num_decisions) == (5, 25)
     with pytest.raises(ValueError, match="br_actions"):
         a.choose(obs, np.array([[np.nan]] * 5))
 
@@ -392,7 +396,9 @@ def test_importance_log_prob_is_mixture_density(algo) -> None:
         psi_mean = psi_before(obs).numpy().astype(np.float64)
         psi_std = float(psi_before.clamped_log_std().exp())
     log_psi = normal_logpdf(actions.numpy().astype(np.float64), psi_mean, psi_std).sum(axis=1)
-    t = np.arange(1, 65)  # step-major over the 2 envs: row (step k, env e) is decision 2k + e + 1
+    t = np.repeat(
+        np.arange(1, 33), 2
+    )  # step-major over the 2 envs: row (step k, env e) is at game step k + 1
     eta = 20.0 / (20.0 + t)
     expected = np.log(eta * np.exp(log_pi) + (1 - eta) * np.exp(log_psi))
     np.testing.assert_allclose(buffer.log_probs.reshape(-1), expected, rtol=1e-4, atol=1e-4)

@@ -46,11 +46,15 @@ class CuriosityLosses(NamedTuple):
     :param forward: ``L_f``: mean squared error on ``phi(S')`` (target detached) plus ``payoff``
     :param inverse: ``L_i``: mean squared error on the encoded action
     :param payoff: squared error of the payoff prediction in normalised units (zeros without a payoff head)
+    :param expected: the error baseline's prediction of ``L_f`` from ``(phi(S), a)`` (``None`` without one)
+    :param baseline: the baseline's squared error on the detached ``L_f`` (zeros without one)
     """
 
     forward: th.Tensor
     inverse: th.Tensor
     payoff: th.Tensor
+    expected: th.Tensor | None = None
+    baseline: th.Tensor | None = None
 
 
 def _mlp(in_dim: int, hidden_dim: int, out_dim: int, n_hidden: int = 1) -> nn.Sequential:
@@ -78,6 +82,14 @@ class CuriosityModule(nn.Module):
     typical payoff, and it decays as the forward model gets better than its own history (more exploration early,
     as the paper intends). With ``normalize_forward_loss=False`` the paper's formula is applied literally.
 
+    **Error baseline** (``error_baseline=True``, the default). ``L_f`` has an irreducible part where the next
+    state is random given ``(S, a)``: an auction joined is won or lost, a back-off's outcome is known. Rewarding
+    ``L_f`` itself pays for that risk forever, and the learner joins too often (docs/equilibrium.md, B9). A small
+    head ``b(phi(S), a)`` is fitted to the detached ``L_f``, and the curiosity term uses ``L_f - b``: its mean is 0
+    for every state and action once ``b`` has caught up, so no action is preferred for being unpredictable, while
+    a transition the forward model has not learnt yet still earns a bonus (``L_f`` above what is usual there).
+    ``b`` reads ``phi`` detached, so it does not shape the features.
+
     :param observation_space: a ``Box`` observation space (flat or ``(nu, F)``)
     :param action_space: a ``Box`` or ``Discrete`` action space
     :param features_extractor: the feature model ``phi``; any module mapping ``(B, *obs_shape)`` to
@@ -91,6 +103,8 @@ class CuriosityModule(nn.Module):
     :param forward_loss_weight: ``beta`` in the training loss ``(1 - beta) * L_i + beta * L_f`` (ICM uses 0.2;
         the paper's objective weighs both equally, hence 0.5)
     :param train_features: if False, ``phi`` gets no gradient (fixed random features, Burda et al. 2018)
+    :param error_baseline: learn the ``L_f`` expected for ``(phi(S), a)`` and reward only the surprise above it
+        (see "Error baseline" above); False: the paper's ``L_f`` itself
     """
 
     forward_loss_moments: RunningMoments
@@ -107,6 +121,7 @@ class CuriosityModule(nn.Module):
         normalize_forward_loss: bool = True,
         forward_loss_weight: float = 0.5,
         train_features: bool = True,
+        error_baseline: bool = True,
     ) -> None:
         super().__init__()
         if not isinstance(observation_space, spaces.Box):
@@ -137,6 +152,10 @@ class CuriosityModule(nn.Module):
             self.features_dim + self.action_dim, hidden_dim, self.features_dim + int(self.predict_payoff), 2
         )
         self.inverse_net = _mlp(2 * self.features_dim, hidden_dim, self.action_dim, 1)
+        self.error_baseline = bool(error_baseline)
+        self.baseline_net = (
+            _mlp(self.features_dim + self.action_dim, hidden_dim, 1, 1) if self.error_baseline else None
+        )
         self.forward_loss_moments = RunningMoments()
         self.payoff_moments = RunningMoments()
 
@@ -189,7 +208,24 @@ class CuriosityModule(nn.Module):
         :return: :class:`CuriosityLosses`
         """
         phi = self.features(obs)
-        phi_next = self.features(next_obs).reshape(phi.shape)
+        return self.losses_from_features(phi, self.features(next_obs).reshape(phi.shape), actions, payoffs)
+
+    def losses_from_features(
+        self,
+        phi: th.Tensor,
+        phi_next: th.Tensor,
+        actions: np.ndarray | th.Tensor,
+        payoffs: np.ndarray | th.Tensor,
+    ) -> CuriosityLosses:
+        """
+        :meth:`losses` from features already computed by ``feature_net``, for a caller that shares them.
+
+        :param phi: ``(B, features_dim)`` features of ``S``
+        :param phi_next: ``(B, features_dim)`` features of ``S'``
+        :param actions: ``(B, ...)`` actions ``a`` taken in ``S``
+        :param payoffs: ``(B,)`` immediate payoffs ``u``
+        :return: :class:`CuriosityLosses`
+        """
         action = self.encode_actions(actions)
         payoff = th.as_tensor(payoffs, dtype=th.float32, device=self.device).reshape(-1)
         check_finite_tensor("payoffs", payoff, "CuriosityModule")
@@ -210,21 +246,31 @@ class CuriosityModule(nn.Module):
         if self.action_encoder.discrete:
             predicted_action = th.softmax(predicted_action, dim=1)
         inverse = (predicted_action - action).pow(2).mean(dim=1)
-        for name, value in (("forward", forward), ("inverse", inverse)):
+        expected = baseline = None
+        named = {"forward": forward, "inverse": inverse}
+        if self.baseline_net is not None:
+            expected = self.baseline_net(th.cat([phi.detach(), action], dim=1)).squeeze(-1)
+            baseline = (expected - forward.detach()).pow(2)
+            named["error baseline"] = baseline
+        for name, value in named.items():
             if not bool(th.isfinite(value).all()):
                 kind = "NaN" if bool(th.isnan(value).any()) else "inf"
                 raise RuntimeError(
                     f"curiosity {name} loss is {kind} (check the learning rate and input scales)"
                 )
-        return CuriosityLosses(forward=forward, inverse=inverse, payoff=payoff_error)
+        return CuriosityLosses(
+            forward=forward, inverse=inverse, payoff=payoff_error, expected=expected, baseline=baseline
+        )
 
     def total_loss(self, losses: CuriosityLosses) -> th.Tensor:
         """
         :param losses: per-sample losses
-        :return: the scalar training loss ``(1 - beta) * mean(L_i) + beta * mean(L_f)``
+        :return: the scalar training loss ``(1 - beta) * mean(L_i) + beta * mean(L_f)``, plus the error
+            baseline's squared error where there is one
         """
         beta = self.forward_loss_weight
-        return (1.0 - beta) * losses.inverse.mean() + beta * losses.forward.mean()
+        loss = (1.0 - beta) * losses.inverse.mean() + beta * losses.forward.mean()
+        return loss if losses.baseline is None else loss + losses.baseline.mean()
 
     @th.no_grad()
     def update_statistics(self, forward_loss: th.Tensor, payoffs: np.ndarray | th.Tensor) -> None:
@@ -239,21 +285,23 @@ class CuriosityModule(nn.Module):
         self.forward_loss_moments.update(forward_loss.detach())
         self.payoff_moments.update(payoff)
 
-    def curiosity_term(self, forward_loss: th.Tensor) -> th.Tensor:
+    def curiosity_term(self, forward_loss: th.Tensor, expected: th.Tensor | None = None) -> th.Tensor:
         """
         :param forward_loss: ``(B,)`` per-sample ``L_f``
-        :return: ``L_f`` scaled as the intrinsic reward uses it (see the class docstring)
+        :param expected: ``(B,)`` the error baseline's ``b`` (:attr:`CuriosityLosses.expected`); None: no baseline
+        :return: ``L_f - b`` (or ``L_f``) scaled as the intrinsic reward uses it (see the class docstring)
         """
         loss = forward_loss.detach()
+        surprise = loss if expected is None else loss - expected.detach().reshape(loss.shape)
         if not self.normalize_forward_loss:
-            return loss
+            return surprise
         if float(self.forward_loss_moments.count) > 0:
             reference = self.forward_loss_moments.mean_value()
         else:
             # No statistics yet (frozen module, first call): the batch itself is the reference.
             batch_mean = float(loss.mean())
             reference = batch_mean if batch_mean > 1e-8 else 1.0
-        return loss / reference * self.payoff_moments.abs_scale()
+        return surprise / reference * self.payoff_moments.abs_scale()
 
     def intrinsic_reward(
         self,
@@ -261,19 +309,21 @@ class CuriosityModule(nn.Module):
         payoffs: np.ndarray | th.Tensor,
         xi: float,
         epsilon: np.ndarray | th.Tensor | float | None = None,
+        expected: th.Tensor | None = None,
     ) -> th.Tensor:
         """
-        ``r_i = xi * L_f + (1 - xi) * epsilon * u`` (``L_f`` scaled by :meth:`curiosity_term`).
+        ``r_i = xi * L_f + (1 - xi) * epsilon * u`` (``L_f``, less its baseline, scaled by :meth:`curiosity_term`).
 
         :param forward_loss: ``(B,)`` per-sample ``L_f`` (from :meth:`losses`)
         :param payoffs: ``(B,)`` immediate payoffs ``u``
         :param xi: weight of the curiosity term, in [0, 1]
         :param epsilon: per-sample credit multiplier (``(B,)`` or scalar); ``None`` means 1 (no credit
             assigner). With the attention assigner pass ``n_valid * eps`` so that uniform attention gives 1.
+        :param expected: the error baseline's prediction (:attr:`CuriosityLosses.expected`), if any
         :return: ``(B,)`` intrinsic rewards (no gradient)
         """
         xi = check_unit_interval("xi", xi)
-        curiosity = self.curiosity_term(forward_loss)
+        curiosity = self.curiosity_term(forward_loss, expected)
         payoff = th.as_tensor(payoffs, dtype=curiosity.dtype, device=curiosity.device).reshape(-1)
         check_finite_tensor("payoffs", payoff, "CuriosityModule")
         if epsilon is None:
@@ -495,7 +545,11 @@ class CuriosityReward(PersistentVecEnvWrapper):
             losses = self.curiosity.losses(self._last_obs, self._actions, next_obs, raw)
             if self.training:
                 self.curiosity.update_statistics(losses.forward, raw)
-            intrinsic = self.curiosity.intrinsic_reward(losses.forward, raw, self.xi).cpu().numpy()
+            intrinsic = (
+                self.curiosity.intrinsic_reward(losses.forward, raw, self.xi, expected=losses.expected)
+                .cpu()
+                .numpy()
+            )
         if self.training:
             actions = self._actions.reshape((self.num_envs, *self.buffer.actions.shape[1:]))
             self.buffer.add(self._last_obs, actions, next_obs, raw)

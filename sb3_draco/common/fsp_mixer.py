@@ -72,6 +72,8 @@ class FSPMixer:
     :param psi_optimizer_class: optimiser of psi
     :param psi_optimizer_kwargs: extra optimiser arguments
     :param psi_log_std_init: initial log std of psi (one float, or one per action dimension)
+    :param psi_mean_init: psi's initial mean action (one float, or one per action dimension), e.g. the centre of
+        the action Box, where the RL policy starts too
     :param learn_psi_std: fit psi's std (else it stays at ``exp(psi_log_std_init)``)
     :param save_memory: include the reservoir in ``state_dict()``
     :param seed: seed of psi's initial weights, the choice / psi-noise generator and the memory. None: psi's
@@ -93,6 +95,7 @@ class FSPMixer:
         psi_optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         psi_optimizer_kwargs: dict[str, Any] | None = None,
         psi_log_std_init: float | Sequence[float] = 0.0,
+        psi_mean_init: float | Sequence[float] = 0.0,
         learn_psi_std: bool = True,
         save_memory: bool = True,
         seed: int | None = None,
@@ -120,6 +123,7 @@ class FSPMixer:
                 activation_fn=psi_activation_fn,
                 log_std_init=psi_log_std_init,
                 learn_std=learn_psi_std,
+                mean_init=psi_mean_init,
             )
         self.psi_optimizer = psi_optimizer_class(
             self.psi.parameters(), lr=psi_learning_rate, **(psi_optimizer_kwargs or {})
@@ -132,7 +136,10 @@ class FSPMixer:
             self._generator = th.Generator().manual_seed(int(seed))
             memory_seed = int(seed)
         self.memory = ReservoirBuffer(memory_size, (self.obs_dim,), self.action_dim, seed=memory_seed)
-        self.num_decisions = 0  # decisions made by choose() with t=None: the t of the last one
+        # choose() with t=None is one step of every game in its batch: t counts those steps (game time), so
+        # that eta at game step t is the same for one game as for many parallel games.
+        self.num_steps = 0
+        self.num_decisions = 0  # rows decided by those calls, summed over the games
         self.num_best_responses = 0  # how many of them played zeta
         self.num_sl_steps = 0  # supervised gradient steps of psi
 
@@ -175,8 +182,8 @@ class FSPMixer:
 
     @property
     def current_eta(self) -> float:
-        """eta of the latest decision (of the first one before any decision)."""
-        return self.schedule(max(self.num_decisions, 1))
+        """eta of the latest game step (of the first one before any step)."""
+        return self.schedule(max(self.num_steps, 1))
 
     # -- acting ----------------------------------------------------------------------------------------------
     def choose_torch(
@@ -191,8 +198,9 @@ class FSPMixer:
 
         :param obs: observations ``(batch, *obs_shape)``
         :param br_actions: zeta, the RL best response, ``(batch, action_dim)``
-        :param t: decision index per row (int or ``(batch,)`` array, >= 1). None: rows are the next decisions
-            ``num_decisions + 1, ..., num_decisions + batch`` and the counter advances; otherwise it does not
+        :param t: decision index per row (int or ``(batch,)`` array, >= 1). None: the rows are one step of
+            ``batch`` parallel games, all at game step ``num_steps + 1``, and the counters advance; otherwise
+            they do not
         :param deterministic: psi plays its mean instead of a sample (the choice itself stays random)
         :return: played actions, the bool mask of zeta rows and the eta of each row
         """
@@ -201,17 +209,24 @@ class FSPMixer:
             batch = obs_flat.shape[0]
             zeta = self._flat_actions(br_actions, batch, "br_actions (RL best response zeta)")
             if t is None:
-                t_rows = self.num_decisions + 1 + np.arange(batch, dtype=np.int64)
+                t_rows = np.full(batch, self.num_steps + 1, dtype=np.int64)
             else:
                 t_rows = np.broadcast_to(np.asarray(t), (batch,))
             eta = self.schedule.values(t_rows)
             coin = th.rand(batch, generator=self._generator, dtype=th.float64).numpy()
             is_br_np = coin < eta
-            psi_actions = self.psi.sample(obs_flat, generator=self._generator, deterministic=deterministic)
-            check_finite(psi_actions, "FSP behaviour network psi output")
             is_br = th.as_tensor(is_br_np, device=self.device)
-            played = th.where(is_br[:, None], zeta, psi_actions)
+            played = zeta.clone()
+            # psi runs only on the rows it plays (with eta near 1, a few of them).
+            psi_rows = th.as_tensor(np.flatnonzero(~is_br_np), device=self.device)
+            if psi_rows.numel():
+                psi_actions = self.psi.sample(
+                    obs_flat[psi_rows], generator=self._generator, deterministic=deterministic
+                )
+                check_finite(psi_actions, "FSP behaviour network psi output")
+                played[psi_rows] = psi_actions.to(played.dtype)
             if t is None:
+                self.num_steps += 1
                 self.num_decisions += batch
                 self.num_best_responses += int(is_br_np.sum())
         return FSPChoice(played, is_br, th.as_tensor(eta, dtype=th.float32, device=self.device))
@@ -228,7 +243,7 @@ class FSPMixer:
 
         :param obs: observations ``(batch, *obs_shape)``
         :param br_actions: zeta, ``(batch, action_dim)``
-        :param t: decision index per row (>= 1); None: the mixer's own counter (advanced by ``batch``)
+        :param t: decision index per row (>= 1); None: the mixer's own game-step counter (advanced by one)
         :param deterministic: psi plays its mean
         :return: ``(played_actions (batch, action_dim) float32, is_best_response (batch,) bool)``
         """
@@ -352,6 +367,7 @@ class FSPMixer:
         """Everything but psi's parameters: counters, optimiser, memory, generator."""
         return {
             "version": 1,
+            "num_steps": self.num_steps,
             "num_decisions": self.num_decisions,
             "num_best_responses": self.num_best_responses,
             "num_sl_steps": self.num_sl_steps,
@@ -364,6 +380,8 @@ class FSPMixer:
         """Restore what :meth:`extra_state` returned."""
         if not isinstance(state, dict) or state.get("version") != 1:
             raise ValueError("FSPMixer: unrecognised saved state (expected a dict with version 1)")
+        # A state without the step counter came from one game per step, where steps and decisions agree.
+        self.num_steps = int(state["num_steps"] if "num_steps" in state else state["num_decisions"])
         self.num_decisions = int(state["num_decisions"])
         self.num_best_responses = int(state["num_best_responses"])
         self.num_sl_steps = int(state["num_sl_steps"])

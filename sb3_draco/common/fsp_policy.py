@@ -232,7 +232,7 @@ class FSPActorCriticPolicy(ActorCriticPolicy):
             return self.fsp.psi.sample(obs_flat, generator=self.fsp.generator, deterministic=deterministic)
         zeta = self.get_distribution(observation).get_actions(deterministic=deterministic)
         zeta = zeta.reshape(zeta.shape[0], -1)
-        t = self.fsp.num_decisions + 1
+        t = self.fsp.num_steps + 1
         return self.fsp.choose_torch(obs_flat, zeta, t=t, deterministic=deterministic).played
 
     def evaluate_actions(
@@ -434,7 +434,7 @@ class FSPCallback(BaseCallback):
         if self.train_freq is None:
             self._train_psi()
         self.logger.record("train/eta", policy.fsp.current_eta)
-        self.logger.record("train/fsp_t", policy.fsp.num_decisions)
+        self.logger.record("train/fsp_t", policy.fsp.num_steps)
         self.logger.record("train/fsp_br_fraction", float(is_br.mean()))
         self.logger.record("train/fsp_memory_size", len(policy.fsp.memory))
         self.logger.record("train/fsp_psi_std", float(policy.fsp.psi.clamped_log_std().exp().mean().item()))

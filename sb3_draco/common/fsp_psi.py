@@ -29,6 +29,8 @@ class BehaviourNetwork(nn.Module):
     :param log_std_init: initial log std, one float for every action dimension or one per dimension
     :param learn_std: fit the std (True) or keep it at ``exp(log_std_init)``
     :param log_std_bounds: ``(low, high)`` clamp of the log std
+    :param mean_init: initial mean action (the output bias of the mean network), one float or one per action
+        dimension; the last layer's weights start small, so the first actions are near it
     """
 
     def __init__(
@@ -40,6 +42,7 @@ class BehaviourNetwork(nn.Module):
         log_std_init: float | Sequence[float] = 0.0,
         learn_std: bool = True,
         log_std_bounds: tuple[float, float] = (-5.0, 2.0),
+        mean_init: float | Sequence[float] = 0.0,
     ) -> None:
         super().__init__()
         for name, value in (("obs_dim", obs_dim), ("action_dim", action_dim)):
@@ -69,7 +72,18 @@ class BehaviourNetwork(nn.Module):
         for hidden in net_arch:
             layers += [nn.Linear(last, int(hidden)), activation_fn()]
             last = int(hidden)
-        layers.append(nn.Linear(last, self.action_dim))
+        head = nn.Linear(last, self.action_dim)
+        bias = np.asarray(mean_init, dtype=np.float64)
+        if bias.ndim > 1 or (bias.ndim == 1 and bias.shape[0] != action_dim) or not np.all(np.isfinite(bias)):
+            raise ValueError(
+                f"mean_init must be a finite float or one per action dimension (length action_dim={action_dim}), "
+                f"got {mean_init!r}"
+            )
+        bias = np.broadcast_to(bias, (self.action_dim,)).copy()
+        with th.no_grad():
+            head.weight.mul_(0.01)  # as the actor's mean head (SB3's gain 0.01): psi starts at mean_init
+            head.bias.copy_(th.as_tensor(bias, dtype=th.float32))
+        layers.append(head)
         self.mean_net = nn.Sequential(*layers)
         log_std = (
             th.full((self.action_dim,), float(init))

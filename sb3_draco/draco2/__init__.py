@@ -2,5 +2,6 @@
 
 from sb3_draco.draco2.draco2 import DRACO2
 from sb3_draco.draco2.policies import DracoPolicy, MlpPolicy
+from sb3_draco.draco2.presets import PRESETS
 
-__all__ = ["DRACO2", "DracoPolicy", "MlpPolicy"]
+__all__ = ["DRACO2", "PRESETS", "DracoPolicy", "MlpPolicy"]

@@ -8,6 +8,7 @@ the original code, or differs from both.
 
 from __future__ import annotations
 
+import inspect
 import math
 import warnings
 from collections.abc import Callable
@@ -34,8 +35,16 @@ from sb3_draco.common.nan_guard import check_finite, check_finite_losses, check_
 from sb3_draco.common.sequence_buffer import ActionEncoder
 from sb3_draco.draco2.buffers import DracoRolloutBuffer
 from sb3_draco.draco2.policies import DracoPolicy, MlpPolicy
+from sb3_draco.draco2.presets import preset_settings
 
-__all__ = ["DRACO2", "VARIANTS", "RunningScale", "credit_window_ends", "credit_windows"]
+__all__ = [
+    "DRACO2",
+    "VARIANTS",
+    "RunningScale",
+    "clipped_surrogate_loss",
+    "credit_window_ends",
+    "credit_windows",
+]
 
 SelfDRACO2 = TypeVar("SelfDRACO2", bound="DRACO2")
 
@@ -181,6 +190,46 @@ def credit_window_ends(episode_ends: np.ndarray, nu: int) -> tuple[np.ndarray, n
     return is_end, owner
 
 
+def _apply_preset(name: str, given: dict[str, Any]) -> dict[str, Any]:
+    """``given`` (the constructor's values of the preset's arguments) with the preset's values wherever the
+    caller left the default; a preset's keyword dict (``curiosity_kwargs``) goes under the caller's."""
+    settings = preset_settings(name)
+    if set(settings) != set(given):
+        raise AssertionError(
+            f"preset {name!r} sets {sorted(settings)}, the constructor passes {sorted(given)}"
+        )
+    defaults = inspect.signature(DRACO2.__init__).parameters
+    out = {}
+    for key, value in given.items():
+        if isinstance(settings[key], dict):
+            out[key] = {**settings[key], **(value or {})}
+        else:
+            out[key] = settings[key] if value == defaults[key].default else value
+    return out
+
+
+def clipped_surrogate_loss(
+    log_prob: th.Tensor, old_log_prob: th.Tensor, advantages: th.Tensor, clip_range: float
+) -> tuple[th.Tensor, th.Tensor]:
+    """
+    PPO's clipped surrogate ``-mean(min(rho A, clip(rho, 1 - eps, 1 + eps) A))``, ``rho = pi / pi_old``.
+
+    A row whose ratio left the trust region in the direction its advantage favours gets no gradient.
+
+    :param log_prob: ``log pi(a|s)`` under the current policy (with gradient)
+    :param old_log_prob: ``log pi_old(a|s)``
+    :param advantages: the advantages
+    :param clip_range: ``eps`` in (0, 1]
+    :return: the loss and the log ratio (clamped to +-20)
+    """
+    # Clamped so that exp never overflows: rows where psi played have zero advantage (mask correction) but can
+    # lie far out in zeta's tails, and inf * 0 would be NaN. A clamped row is far outside the trust region.
+    log_ratio = th.clamp(log_prob - old_log_prob, -_MAX_LOG_RATIO, _MAX_LOG_RATIO)
+    ratio = th.exp(log_ratio)
+    clipped = th.clamp(ratio, 1.0 - clip_range, 1.0 + clip_range)
+    return -th.min(ratio * advantages, clipped * advantages).mean(), log_ratio
+
+
 def _check_number(
     name: str, value: Any, low: float | None = None, high: float | None = None, low_open: bool = False
 ) -> float:
@@ -233,8 +282,11 @@ class DRACO2(OnPolicyAlgorithm):
         (a ``CholeskyActorCriticPolicy`` or any ``ActorCriticPolicy`` over Box actions)
     :param env: the environment (Box observations and actions) or its registered id
     :param variant: ``"sht"``, ``"cur"`` or ``"dra"``
+    :param preset: ``None`` (the defaults, chosen by measurement) or ``"paper"`` (the paper's FSP schedule and
+        the original update size, see :data:`~sb3_draco.draco2.presets.PRESETS`); sets the arguments it names
+        wherever they were left at their default
     :param learning_rate: actor-critic learning rate (>= 0), or a schedule of the remaining progress
-    :param n_steps: steps per env per rollout (>= 1)
+    :param n_steps: steps per env per rollout (>= 1); the default 8 gives one update per 8 game steps
     :param batch_size: minibatch size (>= 1); ``None`` means the whole rollout (A2C-style, one step per epoch)
     :param n_epochs: passes over each rollout (>= 1)
     :param gae_lambda: trace parameter of the differential GAE in [0, 1]; the default 0 is the paper's one-step TD
@@ -263,7 +315,8 @@ class DRACO2(OnPolicyAlgorithm):
     :param credit_buffer_size: past signal windows kept for replay (>= 0)
     :param fsp: play the FSP mixture of zeta and psi (False: plain actor-critic, zeta always)
     :param eta_schedule: ``"harmonic"`` (``eta_c / (eta_c + t)``), ``"inverse"`` (``1 / t``), a constant in
-        [0, 1] or a callable ``t -> eta``
+        [0, 1] or a callable ``t -> eta``; ``t`` counts game steps (one per env step, whatever ``n_envs``). The
+        default 0.9 plays zeta in 9 of 10 decisions (NFSP's constant mixing; see docs/draco2.md)
     :param eta_c: the harmonic constant (> 0)
     :param fsp_buffer_size: capacity of psi's reservoir memory (>= 1)
     :param fsp_batch_size: minibatch size of psi's supervised steps (>= 1)
@@ -297,8 +350,9 @@ class DRACO2(OnPolicyAlgorithm):
         policy: str | type[ActorCriticPolicy],
         env: GymEnv | str,
         variant: str = "dra",
+        preset: str | None = None,
         learning_rate: float | Schedule = 3e-4,
-        n_steps: int = 64,
+        n_steps: int = 8,
         batch_size: int | None = None,
         n_epochs: int = 1,
         gae_lambda: float = 0.0,
@@ -318,7 +372,7 @@ class DRACO2(OnPolicyAlgorithm):
         credit_batch_size: int = 32,
         credit_buffer_size: int = 256,
         fsp: bool = True,
-        eta_schedule: str | float | Callable[[int], float] = "harmonic",
+        eta_schedule: str | float | Callable[[int], float] = 0.9,
         eta_c: float = 256.0,
         fsp_buffer_size: int = 20_000,
         fsp_batch_size: int = 128,
@@ -341,6 +395,17 @@ class DRACO2(OnPolicyAlgorithm):
         # Validate everything before the env is touched, so that a bad argument never costs an env build.
         if variant not in VARIANTS:
             raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
+        if preset is not None:
+            given = {
+                "n_steps": n_steps,
+                "eta_schedule": eta_schedule,
+                "eta_c": eta_c,
+                "curiosity_kwargs": curiosity_kwargs,
+            }
+            chosen = _apply_preset(preset, given)
+            n_steps, eta_schedule, eta_c = chosen["n_steps"], chosen["eta_schedule"], chosen["eta_c"]
+            curiosity_kwargs = chosen["curiosity_kwargs"]
+        self.preset = preset
         if not callable(learning_rate):
             _check_number("learning_rate", learning_rate, low=0.0)
         self._validate_hyperparameters(
@@ -534,6 +599,9 @@ class DRACO2(OnPolicyAlgorithm):
                     np.asarray(getattr(self.policy, "log_diag_init", 0.0), dtype=np.float64), -5, 2
                 )
                 fsp_kwargs["psi_log_std_init"] = float(init) if init.ndim == 0 else tuple(init.tolist())
+            if "psi_mean_init" not in fsp_kwargs:
+                # psi starts where the actor's mean starts (_init_action_mean): the centre of the Box.
+                fsp_kwargs["psi_mean_init"] = tuple(float(c) for c in self._action_box_centre())
             self.fsp_mixer = FSPMixer(
                 obs_shape,
                 action_dim,
@@ -546,24 +614,50 @@ class DRACO2(OnPolicyAlgorithm):
             ).to(self.device)
             self.fsp_module = self.fsp_mixer.as_module()
 
-        # Everything the joint loss steps, for one gradient clipping over all of it.
-        self._clip_params: list[nn.Parameter] = list(self.policy.parameters())
+        self._clip_groups = self._gradient_groups(policy_params)
+
+    def _gradient_groups(self, policy_params: set[int]) -> dict[str, list[nn.Parameter]]:
+        """
+        The parameters the joint loss steps, by module, each clipped to ``max_grad_norm`` on its own, so that
+        a large gradient of one module (the critic's squared error, the curiosity losses, the mask-corrected
+        actor) does not shrink the steps of the others.
+        """
+        extractors = {self.policy.pi_features_extractor, self.policy.vf_features_extractor}
+        features = {id(p): p for module in extractors for p in module.parameters()}
+        critic_modules = [self.policy.value_net, getattr(self.policy.mlp_extractor, "value_net", None)]
+        critic = {
+            id(p): p
+            for module in critic_modules
+            if module is not None
+            for p in module.parameters()
+            if id(p) not in features
+        }
+        actor = [p for p in self.policy.parameters() if id(p) not in features and id(p) not in critic]
+        groups = {"features": list(features.values()), "actor": actor, "critic": list(critic.values())}
         if self.curiosity is not None:
-            self._clip_params += [p for p in self.curiosity.parameters() if id(p) not in policy_params]
+            groups["curiosity"] = [p for p in self.curiosity.parameters() if id(p) not in policy_params]
+        return {name: params for name, params in groups.items() if params}
 
     def _init_action_mean(self) -> None:
         """Start the mean of the actor at the centre of the action Box (SB3 starts it at 0, which is the edge
         of a [0, 1] Box: half of the first actions would be clipped to the bound)."""
         action_net = getattr(self.policy, "action_net", None)
-        assert isinstance(self.action_space, spaces.Box)
-        low, high = self.action_space.low.reshape(-1), self.action_space.high.reshape(-1)
+        centre = self._action_box_centre()
         if (
             isinstance(action_net, nn.Linear)
             and action_net.bias is not None
-            and action_net.bias.numel() == low.size
+            and action_net.bias.numel() == centre.size
         ):
             with th.no_grad():
-                action_net.bias.copy_(th.as_tensor((low + high) / 2.0, dtype=action_net.bias.dtype))
+                action_net.bias.copy_(th.as_tensor(centre, dtype=action_net.bias.dtype))
+
+    def _action_box_centre(self) -> np.ndarray:
+        """The centre of the action Box per dimension (0 along an unbounded dimension)."""
+        assert isinstance(self.action_space, spaces.Box)
+        low, high = self.action_space.low.reshape(-1), self.action_space.high.reshape(-1)
+        with np.errstate(invalid="ignore"):
+            centre = (low.astype(np.float64) + high) / 2.0
+        return np.where(np.isfinite(centre), centre, 0.0)
 
     def _tensor(self, array: Any) -> th.Tensor:
         """A float32 tensor on the model's device (Box observations and actions only)."""
@@ -581,7 +675,7 @@ class DRACO2(OnPolicyAlgorithm):
 
     def _excluded_save_params(self) -> list[str]:
         # The modules above are saved through their state dicts; these are rebuilt by ``_setup_model``.
-        return [*super()._excluded_save_params(), "phi", "fsp_mixer", "action_encoder", "_clip_params"]
+        return [*super()._excluded_save_params(), "phi", "fsp_mixer", "action_encoder", "_clip_groups"]
 
     # ------------------------------------------------------------------------------------------------------
     # Rollouts
@@ -729,19 +823,22 @@ class DRACO2(OnPolicyAlgorithm):
 
         if self.curiosity is not None:
             obs = self._tensor(buffer.observations.reshape(n_steps * n_envs, *buffer.obs_shape))
-            next_obs = self._tensor(buffer.next_observations.reshape(obs.shape))
             env_actions = th.as_tensor(buffer.env_actions.reshape(n_steps * n_envs, -1), device=self.device)
             u = th.as_tensor(scaled.reshape(-1), dtype=th.float32, device=self.device)
             with th.no_grad():
                 self.curiosity.eval()
-                losses = self.curiosity.losses(obs, env_actions, next_obs, u)
+                # phi of the rollout once, for the curiosity model and the credit assigner alike.
+                phi = self.curiosity.features(obs)
+                losses = self.curiosity.losses_from_features(
+                    phi, self._next_features(buffer, phi), env_actions, u
+                )
                 self.curiosity.update_statistics(losses.forward, u)
             epsilon = None
             if self.credit_assigner is not None:
                 # Outside no_grad: the assigner may train on this rollout's signals first.
-                epsilon_np = self._credit_multipliers(buffer, scaled, stats)
+                epsilon_np = self._credit_multipliers(buffer, scaled, stats, phi.reshape(n_steps, n_envs, -1))
                 epsilon = th.as_tensor(epsilon_np.reshape(-1), dtype=th.float32, device=self.device)
-            intrinsic = self.curiosity.intrinsic_reward(losses.forward, u, self.xi, epsilon)
+            intrinsic = self.curiosity.intrinsic_reward(losses.forward, u, self.xi, epsilon, losses.expected)
             rewards = intrinsic.cpu().numpy().astype(np.float64).reshape(n_steps, n_envs)
             stats["rollout_forward_loss"] = float(losses.forward.mean())
         else:
@@ -767,14 +864,34 @@ class DRACO2(OnPolicyAlgorithm):
             stats["fsp_best_response_fraction"] = float(buffer.br_mask.mean())
         self._rollout_stats = stats
 
+    def _successors(self, buffer: DracoRolloutBuffer) -> tuple[np.ndarray, np.ndarray]:
+        """The steps whose successor ``S'`` is not the next stored observation: episode ends and the last step.
+
+        :return: their step and env indices
+        """
+        need = buffer.episode_ends.astype(bool)
+        need[-1] = True
+        steps, envs = np.nonzero(need)
+        return steps, envs
+
+    def _next_features(self, buffer: DracoRolloutBuffer, phi: th.Tensor) -> th.Tensor:
+        """``phi(S_{t+1})`` of every step from ``phi(S_t)`` of the rollout (flat, step-major): the next step's
+        features, or (see :meth:`_successors`) those of the true successor, computed in one batch."""
+        n_steps, n_envs = buffer.buffer_size, buffer.n_envs
+        by_step = phi.reshape(n_steps, n_envs, -1)
+        following = th.empty_like(by_step)
+        following[:-1] = by_step[1:]
+        steps, envs = self._successors(buffer)
+        assert self.curiosity is not None
+        following[steps, envs] = self.curiosity.features(self._tensor(buffer.next_observations[steps, envs]))
+        return following.reshape(phi.shape)
+
     def _next_values(self, buffer: DracoRolloutBuffer) -> np.ndarray:
         """:math:`V(S_{t+1})` of every step: the next stored value, or (at episode ends and at the end of the
         rollout) the value of the true successor, evaluated in one batch."""
         next_values = np.empty_like(buffer.values)
         next_values[:-1] = buffer.values[1:]
-        need = buffer.episode_ends.astype(bool)
-        need[-1] = True
-        steps, envs = np.nonzero(need)
+        steps, envs = self._successors(buffer)
         with th.no_grad():
             obs = self._tensor(buffer.next_observations[steps, envs])
             next_values[steps, envs] = self.policy.predict_values(obs).cpu().numpy().reshape(-1)
@@ -792,9 +909,9 @@ class DRACO2(OnPolicyAlgorithm):
                 buffer.advantages, buffer.br_mask, "mask", normalize=self.normalize_advantage, rescale=True
             )
             return
-        n = buffer.buffer_size * buffer.n_envs
-        t_rows = self.fsp_mixer.num_decisions - n + 1 + np.arange(n)
-        eta = self.fsp_mixer.schedule.values(np.maximum(t_rows, 1))
+        # Row (step k, env e) was decided at game step t_k: eta depends on game time, not on the env.
+        t_steps = self.fsp_mixer.num_steps - buffer.buffer_size + 1 + np.arange(buffer.buffer_size)
+        eta = np.repeat(self.fsp_mixer.schedule.values(np.maximum(t_steps, 1)), buffer.n_envs)
         obs, actions, log_pi = self._stored_action_log_probs()
         with th.no_grad():
             log_mu = self.fsp_mixer.mixture_log_prob(
@@ -830,7 +947,7 @@ class DRACO2(OnPolicyAlgorithm):
         }
 
     def _credit_multipliers(
-        self, buffer: DracoRolloutBuffer, scaled: np.ndarray, stats: dict[str, float]
+        self, buffer: DracoRolloutBuffer, scaled: np.ndarray, stats: dict[str, float], phi_rollout: th.Tensor
     ) -> np.ndarray:
         """
         Per-step credit multipliers ``n_valid * epsilon``. The rollout of each env is cut into windows of at most
@@ -841,6 +958,10 @@ class DRACO2(OnPolicyAlgorithm):
         the previous rollout too), masked at game boundaries. First, the assigner trains on the windows that
         end with an extrinsic signal (plus replayed ones).
 
+        :param buffer: the rollout
+        :param scaled: ``(n_steps, n_envs)`` scaled payoffs
+        :param stats: rollout statistics to add to
+        :param phi_rollout: ``(n_steps, n_envs, D)`` features of the rollout's observations
         :return: ``(n_steps, n_envs)`` multipliers
         """
         assert self.credit_assigner is not None and self.credit_optimizer is not None
@@ -866,9 +987,15 @@ class DRACO2(OnPolicyAlgorithm):
         end_t, end_e = np.nonzero(is_end)  # time-major order
         # Timeline positions of each selected window: (R, nu), and its env.
         positions = window[end_t]
-        with th.no_grad():
-            phi = self.phi(self._tensor(obs_line.reshape(n_envs * length, *obs_shape)))
-        phi = phi.reshape(n_envs, length, -1)
+        # The rollout's own steps come featurised; the carried steps of the previous rollout that some window
+        # reaches are featurised again, with the current extractor (the others stay 0 and are never read).
+        first = int(positions.min())
+        phi_carry = phi_rollout.new_zeros((n_envs, nu - 1, phi_rollout.shape[-1]))
+        if first < nu - 1:
+            with th.no_grad():
+                reached = self._tensor(carry["obs"][:, first:].reshape(-1, *obs_shape))
+                phi_carry[:, first:] = self.phi(reached).reshape(n_envs, nu - 1 - first, -1)
+        phi = th.cat([phi_carry, phi_rollout.transpose(0, 1)], dim=1)
         env_t = th.as_tensor(end_e, device=self.device)[:, None]
         feats = phi[env_t, th.as_tensor(positions, device=self.device)]  # (R, nu, D)
         acts = self._tensor(act_line[end_e[:, None], positions])
@@ -968,6 +1095,7 @@ class DRACO2(OnPolicyAlgorithm):
                 "loss",
                 "approx_kl",
                 "clip_fraction",
+                *(f"grad_norm_{group}" for group in self._clip_groups),
             )
         }
         # The importance correction already stored log pi_old of the stored actions (same policy, same rows).
@@ -977,19 +1105,16 @@ class DRACO2(OnPolicyAlgorithm):
             self._store_old_log_probs()
         for epoch in range(self.n_epochs):
             for batch, data in enumerate(self.rollout_buffer.get(self.batch_size)):
-                values, log_prob, entropy = self.policy.evaluate_actions(data.observations, data.actions)
+                values, log_prob, entropy, phi = self._evaluate_actions(data.observations, data.actions)
                 values = values.flatten()
                 if self.clip_range is None:
                     policy_loss = -(data.advantages * log_prob).mean()
                 else:
-                    # Clamped so that exp never overflows: rows where psi played have zero advantage (mask
-                    # correction) but can lie far out in zeta's tails, and inf * 0 would be NaN. A clamped row
-                    # is far outside the trust region and gets no gradient.
-                    log_ratio = th.clamp(log_prob - data.old_log_prob, -_MAX_LOG_RATIO, _MAX_LOG_RATIO)
-                    ratio = th.exp(log_ratio)
-                    clipped = th.clamp(ratio, 1.0 - self.clip_range, 1.0 + self.clip_range)
-                    policy_loss = -th.min(ratio * data.advantages, clipped * data.advantages).mean()
+                    policy_loss, log_ratio = clipped_surrogate_loss(
+                        log_prob, data.old_log_prob, data.advantages, self.clip_range
+                    )
                     with th.no_grad():
+                        ratio = th.exp(log_ratio)
                         logs["approx_kl"].append(float(((ratio - 1.0) - log_ratio).mean()))
                         logs["clip_fraction"].append(
                             float(((ratio - 1.0).abs() > self.clip_range).float().mean())
@@ -999,12 +1124,17 @@ class DRACO2(OnPolicyAlgorithm):
                 loss = policy_loss - self.ent_coef * entropy_mean + self.vf_coef * value_loss
                 named: dict[str, th.Tensor] = {"policy_loss": policy_loss, "value_loss": value_loss}
                 if self.curiosity is not None:
-                    c_losses = self.curiosity.losses(
-                        data.observations, data.env_actions, data.next_observations, data.payoffs
+                    c_losses = self.curiosity.losses_from_features(
+                        phi if self.curiosity.train_features else phi.detach(),
+                        self.curiosity.features(data.next_observations),
+                        data.env_actions,
+                        data.payoffs,
                     )
                     forward_loss, inverse_loss = c_losses.forward.mean(), c_losses.inverse.mean()
                     # The paper's objective: maximise E[sum r_i] - L_i - L_f.
                     loss = loss + self.curiosity_coef * (forward_loss + inverse_loss)
+                    if c_losses.baseline is not None:
+                        loss = loss + c_losses.baseline.mean()
                     named.update(forward_loss=forward_loss, inverse_loss=inverse_loss)
                     logs["forward_loss"].append(forward_loss.item())
                     logs["inverse_loss"].append(inverse_loss.item())
@@ -1014,7 +1144,9 @@ class DRACO2(OnPolicyAlgorithm):
                 if self.curiosity_optimizer is not None:
                     self.curiosity_optimizer.zero_grad()
                 loss.backward()
-                th.nn.utils.clip_grad_norm_(self._clip_params, self.max_grad_norm)
+                for group, params in self._clip_groups.items():
+                    norm = th.nn.utils.clip_grad_norm_(params, self.max_grad_norm)
+                    logs[f"grad_norm_{group}"].append(float(norm))
                 self.policy.optimizer.step()
                 if self.curiosity_optimizer is not None:
                     self.curiosity_optimizer.step()
@@ -1028,6 +1160,24 @@ class DRACO2(OnPolicyAlgorithm):
         if self.fsp_mixer is not None and len(self.fsp_mixer.memory) > 0:
             sl_loss = self.fsp_mixer.train(n_steps=self.fsp_gradient_steps, batch_size=self.fsp_batch_size)
         self._log_train(logs, sl_loss)
+
+    def _evaluate_actions(
+        self, obs: th.Tensor, actions: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor | None, th.Tensor]:
+        """``ActorCriticPolicy.evaluate_actions`` that also returns ``phi(obs)``, computed once for the actor, the
+        critic and the curiosity model (which all read the shared extractor, as in the paper).
+
+        :return: values, log-probabilities of ``actions``, entropy and the features
+        """
+        policy = self.policy
+        if not policy.share_features_extractor:
+            values, log_prob, entropy = policy.evaluate_actions(obs, actions)
+            return values, log_prob, entropy, self.phi(obs)
+        features = policy.extract_features(obs)
+        assert isinstance(features, th.Tensor)
+        latent_pi, latent_vf = policy.mlp_extractor(features)
+        distribution = policy._get_action_dist_from_latent(latent_pi)
+        return policy.value_net(latent_vf), distribution.log_prob(actions), distribution.entropy(), features
 
     def _stored_action_log_probs(self) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
         """The rollout's observations and stored actions as flat tensors, and ``log pi`` of those actions under
@@ -1079,8 +1229,8 @@ class DRACO2(OnPolicyAlgorithm):
             record("train/eta", 1.0)
         stats_fn = getattr(self.policy, "distribution_stats", None)
         if callable(stats_fn):
-            sample = buffer.observations[: min(256, len(buffer.observations))]
-            stats = stats_fn(sample)
+            # A small sample of the rollout's observations: the stats are a summary, not worth a pass over all.
+            stats = stats_fn(buffer.observations.reshape(-1, *buffer.obs_shape)[:64])
             for i, value in enumerate(np.asarray(stats["scale_tril_diag"]).reshape(-1)):
                 record(f"train/l_diag_{i}", float(value))
             corr = np.asarray(stats["correlation"])
