@@ -592,6 +592,12 @@ def test_running_scale() -> None:
         ({"fsp_buffer_size": 0}, "fsp_buffer_size"),
         ({"fsp_correction": "none"}, "fsp_correction"),
         ({"variant": "long"}, "variant"),
+        ({"preset": "papr"}, r"preset must be one of \['paper'\]"),
+        ({"batch_size": 17}, r"batch_size must be at most the rollout size n_steps \* n_envs = 16 \* 1 = 16"),
+        ({"policy_kwargs": {"net_arch": "64,64"}}, r"policy_kwargs\['net_arch'\]"),
+        ({"policy_kwargs": {"net_arch": [64, -1]}}, r"policy_kwargs\['net_arch'\]"),
+        ({"policy_kwargs": {"net_arch": {"pi": [64], "q": [8]}}}, r"policy_kwargs\['net_arch'\]"),
+        ({"fsp_kwargs": {"psi_mean_init": (0.5,)}}, "mean_init"),
     ],
 )
 def test_bad_hyperparameters_raise(kwargs: dict[str, Any], match: str) -> None:
@@ -630,3 +636,10 @@ def test_diverged_loss_is_reported() -> None:
         model.policy.value_net.weight.fill_(float("inf"))  # type: ignore[union-attr]
     with pytest.raises(NonFiniteError, match=r"critic values V\(S_t\)"):
         model.learn(16, reset_num_timesteps=False)
+
+
+@pytest.mark.parametrize("steps", [0, -5, float("nan"), float("inf"), "100"])
+def test_learn_rejects_a_bad_budget(steps: Any) -> None:
+    model = DRACO2("MlpPolicy", vec_env(1), variant="sht", **tiny_kwargs("MlpPolicy"))
+    with pytest.raises(ValueError, match="total_timesteps must be a number >= 1"):
+        model.learn(steps)

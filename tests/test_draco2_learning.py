@@ -115,7 +115,7 @@ def test_learns_truthful_bidding_in_second_price(variant: str) -> None:
 @pytest.mark.slow
 def test_defaults_learn_the_single_seat_paper_game() -> None:
     """40k decisions against two random bidders, linear shading 0.5 and 0.8 and a truthful one. The defaults'
-    played payoff per game, 655-720 on seeds 0-2 (A2C: 750-758), must clear 550; DRACO2 with the former defaults
+    played payoff per game, 722-728 on seeds 0-2 (A2C: 750-758), must clear 550; DRACO2 with the former defaults
     played -87 there and starts near 0, so a non-learner cannot pass."""
     from sb3_draco.experiments.single_seat import run_single_seat
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pathlib
+import zipfile
 from typing import Any
 
 import numpy as np
@@ -166,3 +167,40 @@ def test_per_dimension_initial_std_with_fsp(tmp_path: pathlib.Path) -> None:
         DRACO2(
             "MlpPolicy", vec_env(1), **{**kwargs, "policy_kwargs": {"log_diag_init": (-1.0,) * (dims + 1)}}
         )
+
+
+def test_light_save_drops_the_memories_and_plays_the_same(tmp_path: pathlib.Path) -> None:
+    model = DRACO2("MlpPolicy", vec_env(2), variant="dra", **tiny_kwargs("MlpPolicy", fsp_buffer_size=4000))
+    model.learn(512)
+    model.save(tmp_path / "full")
+    model.save(tmp_path / "light", light=True)
+    full, light = tmp_path / "full.zip", tmp_path / "light.zip"
+    with zipfile.ZipFile(full) as a, zipfile.ZipFile(light) as b:
+        assert "credit_replay.pth" in a.namelist() and "credit_replay.pth" not in b.namelist()
+        # psi's reservoir (512 pairs of 5 floats here) is gone from the FSP state.
+        assert b.getinfo("fsp_module.pth").file_size < a.getinfo("fsp_module.pth").file_size - 512 * 5 * 4
+        assert b.getinfo("data").file_size <= a.getinfo("data").file_size
+    assert model.fsp_mixer is not None and model.fsp_mixer.save_memory  # restored after the light save
+    restored = DRACO2.load(light, env=vec_env(2), device="cpu")
+    assert restored.fsp_mixer is not None and len(restored.fsp_mixer.memory) == 0
+    assert restored.credit_replay is not None and int(restored.credit_replay.size) == 0
+    obs = np.random.default_rng(0).uniform(-1, 1, size=(16, 3)).astype(np.float32)
+    np.testing.assert_array_equal(
+        restored.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0]
+    )
+    restored.learn(64)  # trains on from empty memories
+    assert len(restored.fsp_mixer.memory) > 0
+
+
+def test_load_names_a_missing_corrupt_or_foreign_file(tmp_path: pathlib.Path) -> None:
+    with pytest.raises(FileNotFoundError, match=r"nothing\.zip does not exist"):
+        DRACO2.load(tmp_path / "nothing")
+    corrupt = tmp_path / "corrupt.zip"
+    corrupt.write_bytes(b"not a zip at all")
+    with pytest.raises(ValueError, match=r"corrupt.zip is not a saved model \(not a valid zip archive"):
+        DRACO2.load(corrupt)
+    from stable_baselines3 import A2C
+
+    A2C("MlpPolicy", make_env()).save(tmp_path / "a2c")
+    with pytest.raises(ValueError, match=r"a2c\.zip was not saved by DRACO2"):
+        DRACO2.load(tmp_path / "a2c.zip")

@@ -9,9 +9,11 @@ the original code, or differs from both.
 from __future__ import annotations
 
 import inspect
+import io
 import math
+import pathlib
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -21,7 +23,7 @@ from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.policies import ActorCriticPolicy, BasePolicy
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule, TensorDict
 from stable_baselines3.common.utils import explained_variance, obs_as_tensor
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from torch import nn
@@ -36,6 +38,7 @@ from sb3_draco.common.sequence_buffer import ActionEncoder
 from sb3_draco.draco2.buffers import DracoRolloutBuffer
 from sb3_draco.draco2.policies import DracoPolicy, MlpPolicy
 from sb3_draco.draco2.presets import preset_settings
+from sb3_draco.draco2.saving import check_saved_model
 
 __all__ = [
     "DRACO2",
@@ -244,6 +247,24 @@ def _check_number(
     if high is not None and value > high:
         raise ValueError(f"{name} must be in {interval}, got {value}")
     return value
+
+
+def _check_net_arch(net_arch: Any) -> None:
+    """``policy_kwargs["net_arch"]``: None, a list of layer sizes, or ``dict(pi=[...], vf=[...])``."""
+
+    def sizes_ok(value: Any) -> bool:
+        return isinstance(value, (list, tuple)) and all(
+            isinstance(n, (int, np.integer)) and not isinstance(n, bool) and n >= 1 for n in value
+        )
+
+    if net_arch is None or sizes_ok(net_arch):
+        return
+    if isinstance(net_arch, dict) and set(net_arch) <= {"pi", "vf"} and all(map(sizes_ok, net_arch.values())):
+        return
+    raise ValueError(
+        "policy_kwargs['net_arch'] must be a list of layer sizes (ints >= 1, e.g. [64, 64]) or a dict "
+        f"{{'pi': [...], 'vf': [...]}} of such lists, got {net_arch!r}"
+    )
 
 
 def _check_int(name: str, value: Any, low: int) -> int:
@@ -471,6 +492,12 @@ class DRACO2(OnPolicyAlgorithm):
                 f"DRACO2 supports only spaces.Box observation spaces (flat or a (nu, F) history), "
                 f"got observation_space={self.observation_space!r}"
             )
+        if self.env is not None and batch_size is not None and batch_size > n_steps * self.n_envs:
+            raise ValueError(
+                f"batch_size must be at most the rollout size n_steps * n_envs = {n_steps} * {self.n_envs} = "
+                f"{n_steps * self.n_envs}, got {batch_size}"
+            )
+        _check_net_arch(self.policy_kwargs.get("net_arch"))
         self.variant = variant
         self.batch_size = batch_size
         self.n_epochs = n_epochs
@@ -668,14 +695,87 @@ class DRACO2(OnPolicyAlgorithm):
         if self.variant in ("cur", "dra"):
             state_dicts += ["curiosity", "curiosity_optimizer"]
         if self.variant == "dra":
-            state_dicts += ["credit_assigner", "credit_optimizer", "credit_replay"]
+            state_dicts += ["credit_assigner", "credit_optimizer"]
+            if not getattr(self, "_saving_light", False):
+                state_dicts.append("credit_replay")
         if self.fsp:
             state_dicts += ["fsp_module"]
         return state_dicts, []
 
     def _excluded_save_params(self) -> list[str]:
         # The modules above are saved through their state dicts; these are rebuilt by ``_setup_model``.
-        return [*super()._excluded_save_params(), "phi", "fsp_mixer", "action_encoder", "_clip_groups"]
+        excluded = ["phi", "fsp_mixer", "action_encoder", "_clip_groups", "_saving_light"]
+        if getattr(self, "_saving_light", False):
+            excluded.append("credit_replay")  # neither a state dict nor pickled: a light save has none
+        return [*super()._excluded_save_params(), *excluded]
+
+    def save(
+        self,
+        path: str | pathlib.Path | io.BufferedIOBase,
+        exclude: Iterable[str] | None = None,
+        include: Iterable[str] | None = None,
+        light: bool = False,
+    ) -> None:
+        """
+        Save everything ``load`` needs to continue training (default), or a light form for sharing a trained
+        bidder.
+
+        :param path: the file (``.zip`` is added if missing)
+        :param exclude: attributes not to save (as SB3's ``save``)
+        :param include: attributes to save that would be excluded (as SB3's ``save``)
+        :param light: leave out psi's reservoir memory and the credit replay (the bulk of the file: with the
+            defaults about 14 MB and 3 MB for a history-16 auction seat). A light model predicts and plays
+            exactly like the full one; when it trains on, psi's memory and the credit replay start empty
+        """
+        self._saving_light = bool(light)
+        mixer_saves = None if self.fsp_mixer is None else self.fsp_mixer.save_memory
+        try:
+            if self.fsp_mixer is not None and light:
+                self.fsp_mixer.save_memory = False
+            super().save(path, exclude=exclude, include=include)
+        finally:
+            self._saving_light = False
+            if self.fsp_mixer is not None and mixer_saves is not None:
+                self.fsp_mixer.save_memory = mixer_saves
+
+    def set_parameters(
+        self,
+        load_path_or_dict: str | TensorDict,
+        exact_match: bool = True,
+        device: th.device | str = "auto",
+    ) -> None:
+        """SB3's ``set_parameters``; a light save (``save(light=True)``) has no credit replay, which then starts
+        empty."""
+        if isinstance(load_path_or_dict, dict) and self.credit_replay is not None:
+            empty: TensorDict = self.credit_replay.state_dict()  # type: ignore[assignment]
+            load_path_or_dict = {"credit_replay": empty, **load_path_or_dict}  # type: ignore[dict-item]
+        super().set_parameters(load_path_or_dict, exact_match=exact_match, device=device)
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfDRACO2],
+        path: str | pathlib.Path | io.BufferedIOBase,
+        env: GymEnv | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        **kwargs: Any,
+    ) -> SelfDRACO2:
+        """
+        SB3's ``load``, after checking that ``path`` holds a DRACO2 model: a missing, corrupt or foreign file
+        raises one error that names it (``FileNotFoundError`` or ``ValueError``).
+        """
+        check_saved_model(path)
+        return super().load(
+            path,
+            env=env,
+            device=device,
+            custom_objects=custom_objects,
+            print_system_info=print_system_info,
+            force_reset=force_reset,
+            **kwargs,
+        )
 
     # ------------------------------------------------------------------------------------------------------
     # Rollouts
@@ -1242,7 +1342,7 @@ class DRACO2(OnPolicyAlgorithm):
         self: SelfDRACO2,
         total_timesteps: int,
         callback: MaybeCallback = None,
-        log_interval: int = 1,
+        log_interval: int = 100,
         tb_log_name: str = "DRACO2",
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
@@ -1252,12 +1352,20 @@ class DRACO2(OnPolicyAlgorithm):
 
         :param total_timesteps: number of env steps (summed over envs) to train for
         :param callback: callback(s) called at every step
-        :param log_interval: log every ``log_interval`` rollouts
+        :param log_interval: log every ``log_interval`` rollouts (as A2C: 100, i.e. every 800 steps per env with
+            the default ``n_steps``)
         :param tb_log_name: TensorBoard run name
         :param reset_num_timesteps: reset the step counter (and the env) first
         :param progress_bar: show a progress bar (tqdm + rich)
         :return: the trained model
         """
+        if (
+            isinstance(total_timesteps, bool)
+            or not isinstance(total_timesteps, (int, np.integer, float, np.floating))
+            or not math.isfinite(total_timesteps)
+            or total_timesteps < 1
+        ):
+            raise ValueError(f"total_timesteps must be a number >= 1 (env steps), got {total_timesteps!r}")
         return super().learn(
             total_timesteps=total_timesteps,
             callback=callback,

@@ -19,6 +19,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
+from sb3_draco.draco2 import DRACO2
 from sb3_draco.envs.bidders import make_bidder
 from sb3_draco.envs.lockstep import LockstepGame, LockstepStep
 from sb3_draco.population.hub import LockstepHub
@@ -364,12 +365,17 @@ class PopulationRunner:
             if ls.label in ("CUR", "DRA"):
                 rows.curiosity_stats[ls.name] = self._curiosity_stats(model)
             remaining = (self.steps - start) * env.num_envs
+            extra: dict[str, Any] = {}
+            if isinstance(model, DRACO2):
+                # train.csv gets DRACO2's statistics about every 64 engine steps, whatever its rollout length.
+                extra["log_interval"] = max(1, 64 // model.n_steps)
             hub.attach(
                 index,
                 model,
                 total_timesteps=remaining,
                 reset_num_timesteps=state is None,
                 callback=list(self.callbacks.get(ls.name, [])),
+                **extra,
             )
         if state is not None:
             rng = state["rng"]
