@@ -29,12 +29,10 @@ as in the original.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
-if TYPE_CHECKING:
-    from sb3_draco.envs.game import AuctionGame, StepResult
+from sb3_draco.envs.config import AuctionConfig
+from sb3_draco.envs.state import EngineState
 
 __all__ = [
     "PRICE_WEIGHT",
@@ -163,23 +161,28 @@ def sp_champion(
 
 
 class OriginalRules:
-    """State and step of ``rules="original"`` for one :class:`AuctionGame` (seat-major arrays)."""
+    """The original's own state (seat-major ``(n_bidders, n_games)`` arrays: pending list, service countdown,
+    Jain window) and its step on an :class:`~sb3_draco.envs.state.EngineState`.
 
-    def __init__(self, game: AuctionGame) -> None:
-        self.game = game
-        cfg = game.config
-        n, B = game._shape
+    :param config: the game configuration (``rules="original"``)
+    :param n_games: number of games
+    """
+
+    def __init__(self, config: AuctionConfig, n_games: int) -> None:
+        cfg = self.config = config
+        n, B = cfg.n_bidders, n_games
         self.n, self.B = n, B
         self.fp = cfg.mechanism == "first_price"
         self.period = cfg.game_length  # the original's interval T (games last T + 1 steps after the first)
         self.window = cfg.game_length + 1  # payment window [s - T, s]
         self.loc = np.ascontiguousarray(np.broadcast_to(cfg.thresholds[:, None], (n, B)))
         self.cols = np.arange(B)
-        self.counter = np.zeros(B, dtype=np.int64)  # the original's game counter, per game
 
     # ------------------------------------------------------------------ state
-    def reset(self) -> None:
+    def reset(self, state: EngineState) -> None:
+        """Start the games of ``state`` (the original's own state emptied)."""
         n, B = self.n, self.B
+        self.service_left = np.zeros((n, B))  # steps of service left, counted down at the end of a step
         self.queue = np.full((n, B), -1, dtype=np.int64)  # seat at each list position
         self.qlen = np.zeros(B, dtype=np.int64)
         self.pending = np.zeros((n, B), dtype=bool)
@@ -189,34 +192,40 @@ class OriginalRules:
         self.retained = np.zeros((n, B))  # X_m: sum of each seat's retained payments
         self.ring_seat = np.full((self.window, B), -1, dtype=np.int64)  # winner per step, last T + 1 steps
         self.ring_pay = np.zeros((self.window, B))
-        # Look-ahead of step 0's bookkeeping: the counter is incremented before the first decision.
-        self.counter = np.ones(self.B, dtype=np.int64)
-        self.game._steps_left = (self.period + 1 - self.counter).astype(np.float64)
+        # Look-ahead of step 0's bookkeeping: the game counter (state.step_in_game) is incremented before the
+        # first decision.
+        state.step_in_game[:] = 1.0
 
     def pending_views(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.pending.copy(), np.where(self.pending, self.created, -1)
+        """``(pending, pending_created)`` as ``(n_games, n_bidders)`` arrays (created -1 where not pending)."""
+        return self.pending.T.copy(), np.where(self.pending, self.created, -1).T
 
     # ------------------------------------------------------------------ step
-    def step(self, act: np.ndarray, mask: np.ndarray | None = None) -> StepResult:
+    def step(
+        self, state: EngineState, actions: np.ndarray, mask: np.ndarray | None, rng: np.random.Generator
+    ) -> dict[str, np.ndarray]:
         """One step of the games selected by ``mask`` (``None``: all); inactive games keep their state (their
-        pending bids are neither resolved nor carried over) and book nothing."""
-        from sb3_draco.envs.game import StepResult
+        pending bids are neither resolved nor carried over) and book nothing.
 
-        g = self.game
-        cfg = g.config
+        :param state: the games, updated in place (``free`` replaced)
+        :param actions: ``(B, n, 3)`` engine actions, finite where a free seat of an active game reads them
+        :param mask: ``(B,)`` bool, the active games
+        :param rng: the engine's generator
+        :return: the step's result fields but ``obs`` and ``values``
+        """
+        cfg = self.config
         n, B = self.n, self.B
         cols = self.cols
-        s = g._clock_a.astype(np.int64)  # per game: the step being played, in the game's own clock
-        counters = g._counters
+        s = state.clock.astype(np.int64)  # per game: the step being played, in the game's own clock
         step_inc: int | np.ndarray = 1 if mask is None else mask
 
-        # Decisions of the free seats (engine units, already clipped; no reserve check). Row 0 of the engine's
-        # arrays is its sentinel seat (paper rules only): the seats are rows 1..n.
-        alpha = act[0, 1:]
-        price = act[1, 1:]
-        free = g._free_bn.T if mask is None else g._free_bn.T & mask
+        # Decisions of the free seats: alpha and price clipped (no reserve check); ignored rows may hold anything.
+        act = np.where(np.isfinite(actions), actions, 0.0).T
+        alpha = np.clip(act[0], 0.0, 1.0)
+        price = np.clip(act[1], cfg.min_price, cfg.max_price)
+        free = state.free.T if mask is None else state.free.T & mask
         # Drawn for every game (inactive ones included, then unused): the stream does not depend on the mask.
-        theta = truncated_normal(g.rng, self.loc, THRESHOLD_SCALE)
+        theta = truncated_normal(rng, self.loc, THRESHOLD_SCALE)
         submit = free & (alpha >= theta)
         backoff = free & ~submit
         dur = np.floor(cfg.max_duration * alpha) if self.fp else np.full((n, B), float(cfg.fixed_duration))
@@ -233,7 +242,7 @@ class OriginalRules:
         # Broker: statistics as seen at allocation, winner over the whole list (inactive games: empty list).
         qlen = self.qlen if mask is None else self.qlen * mask
         n_submitted = qlen.astype(np.float64)
-        n_active = np.add.reduce(counters[0] > 0, axis=0).astype(np.float64)
+        n_active = np.add.reduce(self.service_left > 0, axis=0).astype(np.float64)
         q_safe = np.where(self.queue >= 0, self.queue, 0)
         q_price = self.bid_price[q_safe, cols]
         q_dur = self.bid_dur[q_safe, cols]
@@ -241,7 +250,7 @@ class OriginalRules:
             win_pos = fp_champion(q_price, q_dur, qlen)
             second = np.full(B, np.nan)
         else:
-            win_pos, second = sp_champion(q_price, qlen, g.rng)
+            win_pos, second = sp_champion(q_price, qlen, rng)
         positions = np.arange(n)[:, None]
         in_list = positions < qlen
         resolved_pos = in_list & (positions % 2 == 0)
@@ -307,28 +316,28 @@ class OriginalRules:
         pay_seat = won * payment[None, :]
         payoff += pay_seat
         # Service: activated at s with duration d -> released at s + d + 1 (c0 = d + 1, decremented below).
-        counters[0] = np.where(won, w_dur[None, :] + 1.0, counters[0])
+        self.service_left = np.where(won, w_dur[None, :] + 1.0, self.service_left)
 
         # Look-ahead: bookkeeping of step s + 1 (bankruptcy, counter, game end), then the service countdown.
-        money = g._acc[g._cur]  # reserve, since the seat's previous decision, game payoff
-        reserve = money[0]
+        reserve = state.reserve.T
         new_reserve = reserve + payoff
-        self.counter += step_inc
-        ended = self.counter > self.period  # (B,)
+        counter = state.step_in_game
+        counter += step_inc
+        ended = counter > self.period  # (B,)
         any_ended = bool(ended.any())
         bankrupt = new_reserve <= 0.0
         any_bankrupt = bool(bankrupt.any())
         if any_bankrupt and cfg.bankruptcy_penalty:
             payoff -= bankrupt * cfg.bankruptcy_penalty
             new_reserve = np.where(bankrupt, reserve + payoff, new_reserve)
-        game_acc = money[2]  # only needed (and kept) with an unlimited reserve
-        if not g._finite_reserve:
+        game_acc = state.game_payoff.T  # only needed (and kept) with an unlimited reserve
+        if cfg.unlimited_reserve:
             game_acc += payoff
         over = bankrupt | ended if any_ended else bankrupt
-        game_over = over if (any_ended or any_bankrupt) else g._c_false
-        game_payoff, refill = g._c_nan, g._c_zero
+        game_over = over if (any_ended or any_bankrupt) else np.zeros((n, B), dtype=bool)
+        game_payoff, refill = np.full((n, B), np.nan), np.zeros((n, B))
         if any_ended or any_bankrupt:
-            if g._finite_reserve:  # the original's G: savings above the initial reserve
+            if not cfg.unlimited_reserve:  # the original's G: savings above the initial reserve
                 game_payoff = np.where(over, new_reserve - cfg.initial_reserve, np.nan)
                 refill = np.where(over, cfg.initial_reserve - new_reserve, 0.0)
             else:  # unlimited reserve (no bankruptcy, no refill): the payoff cumulated over the game
@@ -336,11 +345,11 @@ class OriginalRules:
                 game_acc *= ~over
         new_reserve += refill
         np.copyto(reserve, new_reserve)
-        game_end = g._c_false_b
-        jain = g._c_nan_b
-        extrinsic = g._c_nan
+        game_end = np.zeros(B, dtype=bool)
+        jain = np.full(B, np.nan)
+        extrinsic = np.full((n, B), np.nan)
         if any_ended:
-            self.counter[ended] = 0
+            counter[ended] = 0.0
             game_end = ended
             jain = original_jain_index(self.retained, axis=0, empty_value=cfg.jain_empty_value)
             jain = np.where(ended, jain, np.nan)
@@ -348,15 +357,15 @@ class OriginalRules:
             extrinsic = game_payoff
         elif any_ended:
             extrinsic = np.repeat(jain[None, :], n, axis=0)
-        counters[0] = np.maximum(counters[0] - step_inc, 0.0)
-        free_next = ~self.pending & (counters[0] == 0.0)
-        g._set_free(free_next)
+        self.service_left = np.maximum(self.service_left - step_inc, 0.0)
+        free_next = ~self.pending & (self.service_left == 0.0)
+        state.free = np.ascontiguousarray(free_next.T)
 
         # Observation features (the original's broker numbers are those of this allocation).
-        since = money[1]
+        since = state.since.T
         since *= ~free
         since += payoff
-        game = g._game
+        game = state.market
         if mask is None:
             game[0] = n_submitted
             game[1] = n_active
@@ -365,30 +374,22 @@ class OriginalRules:
             game[1] = np.where(mask, n_active, game[1])
         game[2] = np.where(activated, w_price, game[2])
         game[3] = np.where(activated, w_dur, game[3])
-        g._steps_left = (self.period + 1 - self.counter).astype(np.float64)
-        g._clock_a += step_inc
-        g._n_steps += 1
-
-        g._publish()
-        return StepResult._build(
-            {
-                "obs": g.observe(),
-                "payoff": payoff.T,
-                "refill": refill.T,
-                "free": free_next.T,
-                "participated": submit.T,
-                "won": won.T,
-                "backed_off": backoff.T,
-                "price": np.where(submit, price, np.nan).T,
-                "payment": pay_seat.T,
-                "bankrupt": (bankrupt if any_bankrupt else g._c_false).T,
-                "game_over": game_over.T,
-                "game_payoff": game_payoff.T,
-                "extrinsic": extrinsic.T,
-                "game_end": game_end,
-                "jain": jain,
-                "clearing_price": np.where(activated, clearing, np.nan),
-                "winner": w_seat,
-                "values": g._c_nan.T,
-            }
-        )
+        state.clock[:] += step_inc
+        return {
+            "payoff": payoff.T,
+            "refill": refill.T,
+            "free": state.free,
+            "participated": submit.T,
+            "won": won.T,
+            "backed_off": backoff.T,
+            "price": np.where(submit, price, np.nan).T,
+            "payment": pay_seat.T,
+            "bankrupt": bankrupt.T,
+            "game_over": game_over.T,
+            "game_payoff": game_payoff.T,
+            "extrinsic": extrinsic.T,
+            "game_end": game_end,
+            "jain": jain,
+            "clearing_price": np.where(activated, clearing, np.nan),
+            "winner": w_seat,
+        }
