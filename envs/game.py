@@ -31,7 +31,7 @@ __all__ = ["ACTION_COLUMNS", "STEP_RESULT_FIELDS", "AuctionGame", "GameState", "
 ACTION_COLUMNS: tuple[str, ...] = ("alpha", "price", "duration")
 
 _BUILT_IN_RULES = {"price": k.PRICE_RULE, "duration_per_price": k.DURATION_PER_PRICE_RULE}
-_NONE = np.zeros((0, 0))  # no tie-break keys, no next values, no custom scores (yet)
+_NONE, _NO_PRICES = np.zeros((0, 0)), np.zeros(0)  # what the step has not asked for
 
 
 def rule_params(config: AuctionConfig) -> np.ndarray:
@@ -97,12 +97,13 @@ class AuctionGame:
         self._rng = np.random.default_rng(seed)
         self._rule = resolve_scoring(config.scoring, config.forward, config.mode, config.duration_rule)
         self._params = rule_params(config)
-        self._custom = self._params[k.RULE] == k.CUSTOM_RULE and config.rules == "paper"
         self._thresholds = config.thresholds
         self._scale = feature_scale(config)
         self._n_read = 3 if self._params[k.DURATION_ACTION] else 2  # action columns read from a free seat
         self._all = np.ones(self._n_games, dtype=bool)
-        self._no_critical = np.zeros(self._n_games)
+        # The step's scratch: every seat's clipped duration, every game's runner-up score.
+        self._durations = np.zeros((self._n_games, config.n_bidders))
+        self._runner_up = np.zeros(self._n_games)
         self._original: Any = None
         if config.rules == "original":
             from sb3_draco.envs.original_rules import OriginalRules
@@ -188,29 +189,38 @@ class AuctionGame:
 
     # ------------------------------------------------------------------ steps
     def _step_paper(self, a: np.ndarray, active: np.ndarray) -> StepResult:
-        B, n = self._n_games, self._config.n_bidders
-        st = self._state
+        cfg, st = self._config, self._state
+        B, n = self._n_games, cfg.n_bidders
         out_f, out_b = np.empty((6, B, n)), np.empty((6, B, n), dtype=bool)
         out_g, game_end = np.empty((2, B)), np.empty(B, dtype=bool)
         winner, obs = np.empty(B, dtype=np.int64), np.empty((B, n, N_FEATURES), dtype=np.float32)
-        keys = next_values = scores = _NONE
-        critical = self._no_critical
-        if self._custom:
-            scores, critical, keys = self._custom_scores(a, active, out_f, out_b)
-        args = (self._thresholds, self._params, self._scale, st.seats, st.games, st.free, st.values)
+        scores = keys = next_values = _NONE
+        critical = _NO_PRICES
+        rules = (self._thresholds, self._params, self._scale)
+        state = (st.seats, st.games, st.free, st.values, self._durations, self._runner_up)
         while True:
             status = k.paper_step(
-                a, active, scores, keys, next_values, critical, *args, out_f, out_b, out_g, game_end, winner, obs
+                a, active, scores, keys, critical, next_values, *rules, *state, out_f, out_b, out_g, game_end, winner, obs
             )
             if status == k.DONE:
                 break
-            if status == k.NEED_KEYS:  # one key per seat of every game, on steps with a tie
+            if status == k.NEED_SCORES:  # a Python rule scores the clipped bids
+                price = out_f[k.PRICE]
+                bid = np.where(np.isnan(price), cfg.min_price, price)
+                scores = np.ascontiguousarray(self._rule.score(bid, self._durations, cfg.forward), dtype=np.float64)
+            elif status == k.NEED_KEYS:  # one key per seat of every game, on steps with a tie
                 keys = self._rng.random((n, B))
+            elif status == k.NEED_PRICES:
+                d_w = self._durations[np.arange(B), np.maximum(winner, 0)]
+                alone = float(self._params[k.ALONE_PRICE])
+                critical = np.ascontiguousarray(
+                    critical_payment(self._rule, self._runner_up, d_w, cfg.forward, alone, None), dtype=np.float64
+                )
             else:
                 next_values = self._draw_values()
         values = st.values
         st.free = out_b[k.FREE]
-        if self._config.textbook:
+        if cfg.textbook:
             st.values = next_values
         self._obs = obs
         return StepResult(
@@ -233,28 +243,6 @@ class AuctionGame:
             winner=winner,
             values=values,
         )
-
-    def _custom_scores(
-        self, a: np.ndarray, active: np.ndarray, out_f: np.ndarray, out_b: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """A Python scoring rule's scores of the clipped bids and, second price, its critical prices (with the
-        tie-break keys they needed)."""
-        cfg, st = self._config, self._state
-        durations = np.empty(st.free.shape)
-        k.bids(a, st.free, active, st.reserve, self._thresholds, self._params, out_f, out_b, durations)
-        price = out_f[k.PRICE]
-        bid = np.where(np.isnan(price), cfg.min_price, price)
-        scores = np.ascontiguousarray(self._rule.score(bid, durations, cfg.forward), dtype=np.float64)
-        keys, critical = _NONE, self._no_critical
-        if cfg.mechanism == "second_price":
-            winner, second = np.empty(self._n_games, dtype=np.int64), np.empty(self._n_games)
-            if not k.winners(a, active, price, scores, keys, self._params, winner, second):
-                keys = self._rng.random((cfg.n_bidders, self._n_games))
-                k.winners(a, active, price, scores, keys, self._params, winner, second)
-            d_w = durations[np.arange(self._n_games), np.maximum(winner, 0)]
-            alone = float(self._params[k.ALONE_PRICE])
-            critical = critical_payment(self._rule, second, d_w, cfg.forward, alone, None)
-        return scores, np.ascontiguousarray(critical, dtype=np.float64), keys
 
     def _step_original(self, a: np.ndarray, active: np.ndarray) -> StepResult:
         st = self._state

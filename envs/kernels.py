@@ -1,17 +1,17 @@
 """The paper rules and textbook mode as compiled loops over games and seats (``docs/rules.md`` §1-2, §8).
 
-:func:`paper_step` plays one step of every active game, in the order of the rules: free seats decide, actions
-are clipped, seats submit or back off, eligibility, scores, the winner (uniform tie-break), the payment, payoffs
-and costs, occupancy, reserves and bankruptcy, the game end and its signal, then the observation. It reads and
-writes the rows of :class:`~sb3_draco.envs.state.EngineState` and fills the result rows the caller allocated.
+:func:`paper_step` plays one step of every active game, top to bottom in the order of the rules: free seats
+decide, actions are clipped, seats submit or back off, eligibility, scores, the winner (uniform tie-break), the
+payment, payoffs and costs, occupancy, reserves and bankruptcy, the game end and its signal, and the observation.
+It reads and writes the rows of :class:`~sb3_draco.envs.state.EngineState` and fills the result arrays that the
+caller allocated.
 
-Random numbers stay with the engine's numpy ``Generator``: the step returns :data:`NEED_KEYS` before changing
-anything when a game has a tie and no tie-break keys were passed, and :data:`NEED_VALUES` when textbook mode
-needs the next private values; the caller draws them (keys first, as the rules use them) and calls again. A
-custom Python scoring rule is scored by the caller (:func:`bids` gives it the clipped bids; :func:`winners` the
-runner-up for its critical price), its scores and payments passed in.
-
-The inputs were checked by the caller (:func:`first_bad_action`): no kernel sees a NaN or inf it would read.
+The step asks for what it does not compute itself and returns before it changes anything: :data:`NEED_SCORES`
+(a custom Python scoring rule: the caller scores the clipped bids), :data:`NEED_KEYS` (a game has a tie: one
+uniform key per seat of every game from the engine's ``Generator``), :data:`NEED_PRICES` (a custom rule under
+second price: the critical prices of the runner-up scores) and :data:`NEED_VALUES` (textbook mode: the next
+private values). The caller provides them and calls again, so the random stream is drawn in the order of the
+rules. The caller has checked the actions (:func:`first_bad_action`): no step reads a NaN or inf.
 """
 
 from __future__ import annotations
@@ -36,24 +36,25 @@ from sb3_draco.envs.state import (
     STEP_IN_GAME,
 )
 
-# Entries of the rule parameters (``params``, float64; flags are 0/1).
+# Entries of the rule parameters (``params``, float64; flags are 0 or 1).
 (FORWARD, SECOND_PRICE, TEXTBOOK, DURATION_ACTION, RULE, MIN_PRICE, MAX_PRICE, MAX_DURATION, FIXED_DURATION) = range(9)
 (HAS_RESERVE_PRICE, RESERVE_PRICE, ALONE_PRICE, FINITE_RESERVE, INITIAL_RESERVE) = range(9, 14)
 (COST_IDLE, COST_PARTICIPANT, COST_WIN, BACKOFF_COST, PENALTY, MAX_BACKOFF) = range(14, 20)
 (GAME_LENGTH, HORIZON, JAIN_EMPTY, FAIRNESS, OWN_COST) = range(20, 25)
 N_PARAMS = 25
-# Built-in scoring rules (``params[RULE]``); CUSTOM: the caller passes the scores.
+# Scoring rules (``params[RULE]``); CUSTOM_RULE: a Python rule, scored by the caller.
 PRICE_RULE, DURATION_PER_PRICE_RULE, CUSTOM_RULE = 0, 1, 2
-# Rows of the per-seat results: float64 and bool.
+# Rows of the per-seat results: float64, then bool.
 PAYOFF, REFILL, PRICE, PAYMENT, GAME_OVER_PAYOFF, EXTRINSIC = range(6)
 FREE, PARTICIPATED, WON, BACKED_OFF, BANKRUPT, GAME_OVER = range(6)
 # Rows of the per-game float64 results.
 CLEARING_PRICE, JAIN = range(2)
 # What paper_step returns.
-DONE, NEED_KEYS, NEED_VALUES = range(3)
+DONE, NEED_SCORES, NEED_KEYS, NEED_PRICES, NEED_VALUES = range(5)
 # duration_per_price divides by the price; a price 0 (textbook min_price=0) is scored at this floor instead.
 PRICE_FLOOR = 1e-12
 
+# Helpers take numbers, not arrays: a call with arrays counts references to them, which costs more than a rule.
 _jit = numba.njit(cache=True)
 
 
@@ -73,308 +74,246 @@ def first_bad_action(actions: np.ndarray, free: np.ndarray, active: np.ndarray, 
 
 @_jit
 def _clip(x: float, lo: float, hi: float) -> float:
-    # np.clip's order of comparisons (a value equal to a bound, signed zeros included, becomes the bound).
     x = x if x > lo else lo
     return x if x < hi else hi
 
 
 @_jit
-def _duration(actions: np.ndarray, b: int, m: int, params: np.ndarray) -> float:
-    if params[DURATION_ACTION]:
-        return np.rint(_clip(actions[b, m, 2], 1.0, params[MAX_DURATION]))
-    return params[FIXED_DURATION]
+def _score(price: float, duration: float, rule: float, forward: bool) -> float:
+    """§3 for the built-in rules: higher wins."""
+    if rule == PRICE_RULE:
+        return price if forward else -price
+    if forward:
+        return price * duration
+    return duration / (price if price >= PRICE_FLOOR else PRICE_FLOOR)
 
 
 @_jit
-def _bids(b, actions, free, reserve, thresholds, params, out_f, out_b) -> None:  # type: ignore[no-untyped-def]
-    """§1.1-1.3: the free seats decide; clipped actions; submit (price kept) or back off."""
-    for m in range(free.shape[1]):
-        submit = backoff = False
-        price = np.nan
-        if free[b, m]:
-            alpha = _clip(actions[b, m, 0], 0.0, 1.0)
-            price = _clip(actions[b, m, 1], params[MIN_PRICE], params[MAX_PRICE])
-            if params[FINITE_RESERVE] and reserve[b, m] < price:  # a bid is at most the reserve
-                price = reserve[b, m]
-            submit = alpha >= thresholds[m]
-            backoff = not submit
-            if backoff:
-                price = np.nan
-        out_b[PARTICIPATED, b, m] = submit
-        out_b[BACKED_OFF, b, m] = backoff
-        out_f[PRICE, b, m] = price
+def _critical_price(second: float, duration: float, rule: float, forward: bool) -> float:
+    """§3: the price at which a bid of ``duration`` reaches the runner-up's score ``second``."""
+    if rule == PRICE_RULE:
+        return second if forward else -second
+    if forward:
+        return second / (duration if duration >= 1.0 else 1.0)
+    return duration / second
 
 
 @_jit
-def _eligible(price: float, params: np.ndarray) -> bool:
-    """§1.4: a submitted bid (price not NaN) on the right side of the reserve price."""
-    if price != price:
-        return False
-    if not params[HAS_RESERVE_PRICE]:
-        return True
-    return price >= params[RESERVE_PRICE] if params[FORWARD] else price <= params[RESERVE_PRICE]
-
-
-@_jit
-def _seat_score(b, m, actions, price, scores, params):  # type: ignore[no-untyped-def]
-    """§3: the score of an eligible seat (higher wins), -inf for the others."""
-    p = price[b, m]
-    if not _eligible(p, params):
-        return -np.inf
-    if params[RULE] == CUSTOM_RULE:
-        return scores[b, m]
-    if params[RULE] == PRICE_RULE:
-        return p if params[FORWARD] else -p
-    d = _duration(actions, b, m, params)
-    if params[FORWARD]:
-        return p * d
-    return d / (p if p >= PRICE_FLOOR else PRICE_FLOOR)
-
-
-@_jit
-def _winner(b, actions, price, scores, keys, params):  # type: ignore[no-untyped-def]
-    """§1.5: ``(winner, runner-up score)``: winner -1 without an eligible finite score (an eligible NaN score
-    leaves the game without a winner), -2 for a tie when no ``keys`` were passed; the tied seat with the
-    largest key wins."""
-    n = price.shape[1]
-    best, n_best = -np.inf, 0
-    for m in range(n):
-        s = _seat_score(b, m, actions, price, scores, params)
-        if s != s:
-            return -1, -np.inf
-        if s > best:
-            best, n_best = s, 1
-        elif s == best and best > -np.inf:
-            n_best += 1
-    if n_best == 0:
-        return -1, -np.inf
-    if n_best > 1 and keys.size == 0:
-        return -2, -np.inf
-    w, top_key = -1, 0.0
-    for m in range(n):
-        if _seat_score(b, m, actions, price, scores, params) == best:
-            key = keys[m, b] + 1.0 if n_best > 1 else 1.0
-            if w < 0 or key > top_key:
-                w, top_key = m, key
-    second = -np.inf
-    for m in range(n):
-        if m != w:
-            s = _seat_score(b, m, actions, price, scores, params)
-            second = second if second >= s else s
-    return w, second
-
-
-@_jit
-def _clearing_price(bid: float, duration: float, second: float, critical: float, params: np.ndarray) -> float:
-    """§1.6: first price the bid; second price the critical price of the runner-up's score."""
-    if not params[SECOND_PRICE]:
-        return bid
-    forward = params[FORWARD]
-    if second == -np.inf:
-        p = params[ALONE_PRICE]
-    elif params[RULE] == CUSTOM_RULE:
-        p = critical
-    elif params[RULE] == PRICE_RULE:
-        p = second if forward else -second
-    else:
-        p = second / (duration if duration >= 1.0 else 1.0) if forward else duration / second
-    if params[HAS_RESERVE_PRICE]:
+def paper_step(  # type: ignore[no-untyped-def]
+    actions, active, scores, keys, critical, next_values, thresholds, params, scale,
+    seats, games, free, values, durations, runner_up, out_f, out_b, out_g, game_end, winner, obs,
+) -> int:  # fmt: skip
+    """One step of the active games (see the module docstring): DONE, or what the step needs first."""
+    n_games, n = free.shape
+    forward, rule = params[FORWARD] != 0.0, params[RULE]
+    finite_reserve, has_reserve_price, r = params[FINITE_RESERVE] != 0.0, params[HAS_RESERVE_PRICE] != 0.0, 0.0
+    if has_reserve_price:
         r = params[RESERVE_PRICE]
-        p = (p if p >= r else r) if forward else (p if p <= r else r)
-    return p
 
+    # 1-4. Free seats decide; clipped actions; submit (the price is kept) or back off; eligibility and score.
+    best = np.full(n_games, -np.inf)
+    n_best = np.zeros(n_games, dtype=np.int64)
+    for b in range(n_games):
+        if not active[b]:
+            continue
+        for m in range(n):
+            submit = backed_off = False
+            price = np.nan
+            durations[b, m] = params[FIXED_DURATION]
+            if free[b, m]:
+                alpha = _clip(actions[b, m, 0], 0.0, 1.0)
+                price = _clip(actions[b, m, 1], params[MIN_PRICE], params[MAX_PRICE])
+                if finite_reserve and seats[RESERVE, b, m] < price:  # a bid is at most the reserve
+                    price = seats[RESERVE, b, m]
+                if params[DURATION_ACTION]:
+                    durations[b, m] = np.rint(_clip(actions[b, m, 2], 1.0, params[MAX_DURATION]))
+                submit = alpha >= thresholds[m]
+                backed_off = not submit
+                if backed_off:
+                    price = np.nan
+            out_b[PARTICIPATED, b, m] = submit
+            out_b[BACKED_OFF, b, m] = backed_off
+            out_f[PRICE, b, m] = price
+            eligible = submit and (not has_reserve_price or (price >= r if forward else price <= r))
+            if not eligible:
+                continue
+            if rule == CUSTOM_RULE:
+                if scores.size == 0:
+                    continue
+                s = scores[b, m]
+            else:
+                s = _score(price, durations[b, m], rule, forward)
+            if s != s or best[b] != best[b]:  # an eligible NaN score: no winner in this game
+                best[b] = np.nan
+            elif s > best[b]:
+                best[b], n_best[b] = s, 1
+            elif s == best[b] and s > -np.inf:
+                n_best[b] += 1
+    if rule == CUSTOM_RULE and scores.size == 0:
+        return NEED_SCORES
+    if keys.size == 0:
+        for b in range(n_games):
+            if n_best[b] > 1 and best[b] == best[b]:
+                return NEED_KEYS
 
-@_jit
-def _jain(paid: np.ndarray, b: int, empty_value: float) -> float:
-    """§1.11: ``(sum X)^2 / (n sum X^2)`` of the game's payments, as metrics.jain_index computes it."""
-    n = paid.shape[1]
-    top = 0.0
-    for m in range(n):
-        top = max(top, paid[b, m])
-    if top == 0.0:
-        return empty_value
-    s = s2 = 0.0
-    for m in range(n):
-        x = paid[b, m] / top
-        s += x
-        s2 += x * x
-    return _clip(s * s / (n * s2), 1.0 / n, 1.0)
+    # 5. Winner: the best eligible score; among tied seats, the one with the largest key. Runner-up score.
+    for b in range(n_games):
+        winner[b], runner_up[b] = -1, -np.inf
+        if n_best[b] == 0 or best[b] != best[b]:
+            continue
+        top_key = 0.0
+        for m in range(n):
+            price = out_f[PRICE, b, m]
+            if price != price or (has_reserve_price and not (price >= r if forward else price <= r)):
+                continue
+            s = scores[b, m] if rule == CUSTOM_RULE else _score(price, durations[b, m], rule, forward)
+            key = keys[m, b] + 1.0 if n_best[b] > 1 else 1.0
+            if s == best[b] and (winner[b] < 0 or key > top_key):
+                if winner[b] >= 0:
+                    runner_up[b] = s
+                winner[b], top_key = m, key
+            else:
+                runner_up[b] = runner_up[b] if runner_up[b] >= s else s
+    if rule == CUSTOM_RULE and params[SECOND_PRICE] and critical.size == 0:
+        return NEED_PRICES
+    if params[TEXTBOOK] and next_values.size == 0:
+        return NEED_VALUES
 
+    for b in range(n_games):
+        if not active[b]:  # §8: nothing happens; the result rows say so
+            out_f[:, b] = 0.0
+            out_f[PRICE, b] = out_f[GAME_OVER_PAYOFF, b] = out_f[EXTRINSIC, b] = np.nan
+            out_b[:, b] = False
+            out_b[FREE, b] = free[b]
+            out_g[:, b] = np.nan
+            game_end[b] = False
+            if params[TEXTBOOK]:
+                next_values[b] = values[b]
+            continue
+        w = winner[b]
+        s_next = games[CLOCK, b] + 1.0  # release steps are in the game's own clock
+        t_next = games[STEP_IN_GAME, b] + 1.0
+        ended = t_next >= params[GAME_LENGTH]
 
-@_jit
-def _settle(b, actions, scores, keys, critical, thresholds, params, seats, games, free, values, out_f, out_b, out_g, game_end):  # type: ignore[no-untyped-def]
-    """§1.5-1.11 for game ``b``, after :func:`_bids`."""
-    n = free.shape[1]
-    price = out_f[PRICE]
-    w, second = _winner(b, actions, price, scores, keys, params)
-    s_next = games[CLOCK, b] + 1.0  # release steps are in the game's own clock
-    t_next = games[STEP_IN_GAME, b] + 1.0
-    ended = t_next >= params[GAME_LENGTH]
-
-    # §1.6-1.7: the winner's payment and payoff term.
-    win_term = payment = clearing = duration = np.nan
-    if w >= 0:
-        duration = _duration(actions, b, w, params)
-        clearing = _clearing_price(price[b, w], duration, second, critical[b], params)
-        if params[TEXTBOOK]:
-            payment = clearing
-            win_term = values[b, w] - clearing if params[FORWARD] else clearing - values[b, w]
-        elif params[FORWARD]:
-            payment = clearing * duration
-            win_term = (price[b, w] - clearing) * duration
-        else:
-            payment = clearing * duration
-            win_term = payment
-        win_term -= params[COST_WIN]
-    out_g[CLEARING_PRICE, b] = clearing
-    out_g[JAIN, b] = np.nan
-
-    # §1.7-1.9 per seat: payoff, money, occupancy and backoff, bankruptcy.
-    n_bids = n_busy = 0.0
-    for m in range(n):
-        submitted, backed_off = out_b[PARTICIPATED, b, m], out_b[BACKED_OFF, b, m]
-        u = params[COST_PARTICIPANT] if submitted else params[COST_IDLE]
-        if backed_off:
-            u -= params[BACKOFF_COST]
-        out_f[PAYMENT, b, m] = 0.0
-        if m == w:
-            u += win_term
-            out_f[PAYMENT, b, m] = payment
-            seats[PAID, b, m] += payment
-            seats[SERVICE_END, b, m] = duration + s_next
-        if backed_off:  # k = max(1, ceil(K (thr - alpha) / thr)) steps, this one included
-            k_less_one = np.floor(
-                _clip(actions[b, m, 0], 0.0, 1.0) * (params[MAX_BACKOFF] / max(thresholds[m], 1e-300))
-                + (1.0 - params[MAX_BACKOFF])
-            )
-            seats[BACKOFF_END, b, m] = s_next - k_less_one
-        since_kept = seats[SINCE, b, m] * (0.0 if free[b, m] else 1.0)  # reset where the seat decided
-        reserve = seats[RESERVE, b, m] + u if params[FINITE_RESERVE] else seats[RESERVE, b, m]
-        bankrupt = params[FINITE_RESERVE] and reserve <= 0.0
-        if bankrupt:
-            u -= params[PENALTY]
-            reserve = seats[RESERVE, b, m] + u
-        game_payoff = seats[GAME_PAYOFF, b, m] + u
-        refill = 0.0
-        if ended or bankrupt:
-            if params[FINITE_RESERVE]:
-                refill = params[INITIAL_RESERVE] - reserve
-                reserve += refill
-            seats[SERVICE_END, b, m] = seats[BACKOFF_END, b, m] = 0.0
-        seats[RESERVE, b, m] = reserve
-        seats[SINCE, b, m] = 0.0 if ended else since_kept + u
-        seats[GAME_PAYOFF, b, m] = 0.0 if ended or bankrupt else game_payoff
-        out_f[PAYOFF, b, m] = u
-        out_f[REFILL, b, m] = refill
-        out_f[GAME_OVER_PAYOFF, b, m] = game_payoff if ended or bankrupt else np.nan
-        out_b[BANKRUPT, b, m] = bankrupt
-        out_b[GAME_OVER, b, m] = ended or bankrupt
-        out_b[WON, b, m] = m == w
-        is_free = max(seats[SERVICE_END, b, m], seats[BACKOFF_END, b, m]) <= s_next
-        out_b[FREE, b, m] = is_free
-        n_bids += submitted
-        n_busy += not is_free
-
-    # §1.10-1.11: the game end restarts the game; the signal.
-    jain = np.nan
-    if ended:
-        jain = _jain(seats[PAID], b, params[JAIN_EMPTY])
-        out_g[JAIN, b] = jain
-        seats[PAID, b, :] = 0.0
-    for m in range(n):
-        if params[FAIRNESS]:
-            out_f[EXTRINSIC, b, m] = jain
-        else:
-            out_f[EXTRINSIC, b, m] = out_f[GAME_OVER_PAYOFF, b, m]
-    game_end[b] = ended
-    games[CLOCK, b] = s_next
-    games[STEP_IN_GAME, b] = 0.0 if ended else t_next
-    if ended:
-        games[BIDS : LAST_DURATION + 1, b] = 0.0
-    else:
-        games[BIDS, b], games[OCCUPIED, b] = n_bids, n_busy
+        # 6. Payment per unit of duration: first price the bid; second price the critical price of the
+        # runner-up's score (alone: the reserve price, or 0 forward and max_price reverse).
+        clearing = payment = win_term = duration = np.nan
         if w >= 0:
-            games[LAST_PRICE, b], games[LAST_DURATION, b] = clearing, duration
-    return w
+            duration = durations[b, w]
+            clearing = out_f[PRICE, b, w]
+            if params[SECOND_PRICE]:
+                if runner_up[b] == -np.inf:
+                    clearing = params[ALONE_PRICE]
+                elif rule == CUSTOM_RULE:
+                    clearing = critical[b]
+                else:
+                    clearing = _critical_price(runner_up[b], duration, rule, forward)
+                if has_reserve_price:
+                    clearing = (clearing if clearing >= r else r) if forward else (clearing if clearing <= r else r)
+            # 7. The winner's payoff term, booked on top of a participant's costs.
+            if params[TEXTBOOK]:
+                payment = clearing
+                win_term = values[b, w] - clearing if forward else clearing - values[b, w]
+            else:
+                payment = clearing * duration
+                win_term = (out_f[PRICE, b, w] - clearing) * duration if forward else payment
+            win_term -= params[COST_WIN]
+        out_g[CLEARING_PRICE, b] = clearing
 
+        # 7-9. Per seat: payoff and costs, money, occupancy and backoff, reserve and bankruptcy.
+        n_bids = n_busy = 0.0
+        for m in range(n):
+            submitted, backed_off = out_b[PARTICIPATED, b, m], out_b[BACKED_OFF, b, m]
+            u = params[COST_PARTICIPANT] if submitted else params[COST_IDLE]
+            if backed_off:
+                u -= params[BACKOFF_COST]
+                # k = max(1, ceil(K (thr - alpha) / thr)) steps of backoff, this one included.
+                rate = params[MAX_BACKOFF] / max(thresholds[m], 1e-300)
+                k_less_one = np.floor(_clip(actions[b, m, 0], 0.0, 1.0) * rate + (1.0 - params[MAX_BACKOFF]))
+                seats[BACKOFF_END, b, m] = s_next - k_less_one
+            out_f[PAYMENT, b, m] = 0.0
+            if m == w:
+                u += win_term
+                out_f[PAYMENT, b, m] = payment
+                seats[PAID, b, m] += payment
+                seats[SERVICE_END, b, m] = duration + s_next  # misses the decisions of the next d steps
+            since_kept = seats[SINCE, b, m] * (0.0 if free[b, m] else 1.0)  # reset where the seat decided
+            reserve = seats[RESERVE, b, m] + u if finite_reserve else seats[RESERVE, b, m]
+            bankrupt = finite_reserve and reserve <= 0.0
+            if bankrupt:
+                u -= params[PENALTY]
+                reserve = seats[RESERVE, b, m] + u
+            game_payoff = seats[GAME_PAYOFF, b, m] + u
+            over = ended or bankrupt
+            refill = 0.0
+            if over:  # refilled and free
+                if finite_reserve:
+                    refill = params[INITIAL_RESERVE] - reserve
+                    reserve += refill
+                seats[SERVICE_END, b, m] = seats[BACKOFF_END, b, m] = 0.0
+            seats[RESERVE, b, m] = reserve
+            seats[SINCE, b, m] = 0.0 if ended else since_kept + u
+            seats[GAME_PAYOFF, b, m] = 0.0 if over else game_payoff
+            is_free = max(seats[SERVICE_END, b, m], seats[BACKOFF_END, b, m]) <= s_next
+            out_f[PAYOFF, b, m] = u
+            out_f[REFILL, b, m] = refill
+            out_f[GAME_OVER_PAYOFF, b, m] = game_payoff if over else np.nan
+            out_b[FREE, b, m] = is_free
+            out_b[WON, b, m] = m == w
+            out_b[BANKRUPT, b, m] = bankrupt
+            out_b[GAME_OVER, b, m] = over
+            n_bids += submitted
+            n_busy += not is_free
 
-@_jit
-def _idle(b, free, out_f, out_b, out_g, game_end) -> None:  # type: ignore[no-untyped-def]
-    """§8: an inactive game reports that nothing happened."""
-    for m in range(free.shape[1]):
-        out_f[:, b, m] = 0.0
-        out_f[PRICE, b, m] = out_f[GAME_OVER_PAYOFF, b, m] = out_f[EXTRINSIC, b, m] = np.nan
-        out_b[:, b, m] = False
-        out_b[FREE, b, m] = free[b, m]
-    out_g[:, b] = np.nan
-    game_end[b] = False
+        # 10. Game end: the Jain index of the game's payments, then everything restarts.
+        jain = np.nan
+        if ended:
+            top = 0.0
+            for m in range(n):
+                top = max(top, seats[PAID, b, m])
+            jain = params[JAIN_EMPTY]
+            if top > 0.0:  # as metrics.jain_index: scaled by the largest payment, clipped to [1/n, 1]
+                total = squares = 0.0
+                for m in range(n):
+                    x = seats[PAID, b, m] / top
+                    total += x
+                    squares += x * x
+                jain = _clip(total * total / (n * squares), 1.0 / n, 1.0)
+            seats[PAID, b] = 0.0
+        out_g[JAIN, b] = jain
+        game_end[b] = ended
+        # 11. Extrinsic signal: the game payoff at a game over, or the Jain index at the game end.
+        for m in range(n):
+            out_f[EXTRINSIC, b, m] = jain if params[FAIRNESS] else out_f[GAME_OVER_PAYOFF, b, m]
+
+        # Clocks and market memory.
+        games[CLOCK, b] = s_next
+        games[STEP_IN_GAME, b] = 0.0 if ended else t_next
+        if ended:
+            games[BIDS : LAST_DURATION + 1, b] = 0.0
+        else:
+            games[BIDS, b], games[OCCUPIED, b] = n_bids, n_busy
+            if w >= 0:
+                games[LAST_PRICE, b], games[LAST_DURATION, b] = clearing, duration
+
+    observe(seats, games, out_b[FREE], next_values if params[TEXTBOOK] else values, params, scale, obs)
+    return DONE
 
 
 @_jit
 def observe(seats, games, free, values, params, scale, obs) -> None:  # type: ignore[no-untyped-def]
-    """§4: the normalised features of every seat (``obs``: float32 ``(B, n, F)``)."""
+    """§4: the normalised features of every seat into ``obs`` (float32 ``(B, n, F)``)."""
     n_games, n = free.shape
+    finite_reserve, textbook = params[FINITE_RESERVE] != 0.0, params[TEXTBOOK] != 0.0
     for b in range(n_games):
         steps_left = params[HORIZON] - games[STEP_IN_GAME, b]
         for m in range(n):
-            f = obs[b, m]
-            f[0] = seats[RESERVE, b, m] * scale[0] if params[FINITE_RESERVE] else 0.0
-            f[1] = values[b, m] * scale[1] if params[TEXTBOOK] else 0.0
-            f[2] = params[OWN_COST] * scale[2]
-            f[3] = scale[3]
-            for k in range(4):
-                f[4 + k] = games[BIDS + k, b] * scale[4 + k]
-            f[8] = seats[SINCE, b, m] * scale[8]
-            f[9] = 0.0 if free[b, m] else 1.0
-            f[10] = steps_left * scale[10]
-
-
-@_jit
-def bids(actions, free, active, reserve, thresholds, params, out_f, out_b, durations) -> None:  # type: ignore[no-untyped-def]
-    """The clipped bids of the active games (price NaN where not submitted) and every seat's duration."""
-    for b in range(free.shape[0]):
-        if active[b]:
-            _bids(b, actions, free, reserve, thresholds, params, out_f, out_b)
-            for m in range(free.shape[1]):
-                durations[b, m] = _duration(actions, b, m, params)
-
-
-@_jit
-def winners(actions, active, price, scores, keys, params, winner, second) -> bool:  # type: ignore[no-untyped-def]
-    """Winner and runner-up score of every active game (-1, -inf elsewhere); False if a tie needs keys."""
-    for b in range(price.shape[0]):
-        winner[b], second[b] = -1, -np.inf
-        if active[b]:
-            w, s = _winner(b, actions, price, scores, keys, params)
-            if w == -2:
-                return False
-            winner[b], second[b] = w, s
-    return True
-
-
-@_jit
-def paper_step(actions, active, scores, keys, next_values, critical, thresholds, params, scale, seats, games, free, values, out_f, out_b, out_g, game_end, winner, obs) -> int:  # type: ignore[no-untyped-def]
-    """One step of the active games (see the module docstring); returns DONE, NEED_KEYS or NEED_VALUES."""
-    n_games = free.shape[0]
-    for b in range(n_games):
-        if active[b]:
-            _bids(b, actions, free, seats[RESERVE], thresholds, params, out_f, out_b)
-    if keys.size == 0:
-        for b in range(n_games):
-            if active[b] and _winner(b, actions, out_f[PRICE], scores, keys, params)[0] == -2:
-                return NEED_KEYS
-    if params[TEXTBOOK] and next_values.size == 0:
-        return NEED_VALUES
-    for b in range(n_games):
-        if active[b]:
-            winner[b] = _settle(
-                b, actions, scores, keys, critical, thresholds, params, seats, games, free, values, out_f, out_b, out_g, game_end
-            )
-        else:
-            winner[b] = -1
-            _idle(b, free, out_f, out_b, out_g, game_end)
-        if params[TEXTBOOK] and not active[b]:
-            next_values[b] = values[b]
-    new_free = out_b[FREE]
-    observe(seats, games, new_free, next_values if params[TEXTBOOK] else values, params, scale, obs)
-    return DONE
+            obs[b, m, 0] = seats[RESERVE, b, m] * scale[0] if finite_reserve else 0.0
+            obs[b, m, 1] = values[b, m] * scale[1] if textbook else 0.0
+            obs[b, m, 2] = params[OWN_COST] * scale[2]
+            obs[b, m, 3] = scale[3]
+            for f in range(4):
+                obs[b, m, 4 + f] = games[BIDS + f, b] * scale[4 + f]
+            obs[b, m, 8] = seats[SINCE, b, m] * scale[8]
+            obs[b, m, 9] = 0.0 if free[b, m] else 1.0
+            obs[b, m, 10] = steps_left * scale[10]
