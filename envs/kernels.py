@@ -181,14 +181,16 @@ def paper_step(  # type: ignore[no-untyped-def]
 
     for b in range(n_games):
         if not active[b]:  # §8: nothing happens; the result rows say so
-            out_f[:, b] = 0.0
-            out_f[PRICE, b] = out_f[GAME_OVER_PAYOFF, b] = out_f[EXTRINSIC, b] = np.nan
-            out_b[:, b] = False
-            out_b[FREE, b] = free[b]
-            out_g[:, b] = np.nan
+            for m in range(n):
+                out_f[PAYOFF, b, m] = out_f[REFILL, b, m] = out_f[PAYMENT, b, m] = 0.0
+                out_f[PRICE, b, m] = out_f[GAME_OVER_PAYOFF, b, m] = out_f[EXTRINSIC, b, m] = np.nan
+                out_b[FREE, b, m] = free[b, m]
+                out_b[PARTICIPATED, b, m] = out_b[WON, b, m] = out_b[BACKED_OFF, b, m] = False
+                out_b[BANKRUPT, b, m] = out_b[GAME_OVER, b, m] = False
+                if params[TEXTBOOK]:
+                    next_values[b, m] = values[b, m]
+            out_g[CLEARING_PRICE, b] = out_g[JAIN, b] = np.nan
             game_end[b] = False
-            if params[TEXTBOOK]:
-                next_values[b] = values[b]
             continue
         w = winner[b]
         s_next = games[CLOCK, b] + 1.0  # release steps are in the game's own clock
@@ -279,7 +281,8 @@ def paper_step(  # type: ignore[no-untyped-def]
                     total += x
                     squares += x * x
                 jain = _clip(total * total / (n * squares), 1.0 / n, 1.0)
-            seats[PAID, b] = 0.0
+            for m in range(n):
+                seats[PAID, b, m] = 0.0
         out_g[JAIN, b] = jain
         game_end[b] = ended
         # 11. Extrinsic signal: the game payoff at a game over, or the Jain index at the game end.
@@ -290,7 +293,7 @@ def paper_step(  # type: ignore[no-untyped-def]
         games[CLOCK, b] = s_next
         games[STEP_IN_GAME, b] = 0.0 if ended else t_next
         if ended:
-            games[BIDS : LAST_DURATION + 1, b] = 0.0
+            games[BIDS, b] = games[OCCUPIED, b] = games[LAST_PRICE, b] = games[LAST_DURATION, b] = 0.0
         else:
             games[BIDS, b], games[OCCUPIED, b] = n_bids, n_busy
             if w >= 0:
