@@ -22,7 +22,7 @@ import numpy as np
 
 from sb3_draco.envs import kernels as k
 from sb3_draco.envs.config import AuctionConfig
-from sb3_draco.envs.mechanisms import SCORING_RULES, critical_payment, resolve_scoring
+from sb3_draco.envs.mechanisms import SCORING_RULES, ScoringRule, critical_payment, resolve_scoring
 from sb3_draco.envs.observation import N_FEATURES, feature_scale
 from sb3_draco.envs.state import STEP_RESULT_FIELDS, EngineState, GameState, StepResult
 
@@ -43,7 +43,11 @@ def rule_params(config: AuctionConfig) -> np.ndarray:
     p = np.zeros(k.N_PARAMS)
     rule = resolve_scoring(cfg.scoring, cfg.forward, cfg.mode, cfg.duration_rule)
     builtin = rule is SCORING_RULES.get(rule.name) and rule.name in _BUILT_IN_RULES
-    p[k.FORWARD], p[k.SECOND_PRICE], p[k.TEXTBOOK] = cfg.forward, cfg.mechanism == "second_price", cfg.textbook
+    p[k.FORWARD], p[k.SECOND_PRICE], p[k.TEXTBOOK] = (
+        cfg.forward,
+        cfg.mechanism == "second_price",
+        cfg.textbook,
+    )
     p[k.DURATION_ACTION] = cfg.duration_rule == "action" and cfg.rules == "paper"
     p[k.RULE] = _BUILT_IN_RULES[rule.name] if builtin else k.CUSTOM_RULE
     p[k.MIN_PRICE], p[k.MAX_PRICE] = cfg.min_price, cfg.max_price
@@ -60,7 +64,9 @@ def rule_params(config: AuctionConfig) -> np.ndarray:
     p[k.COST_IDLE], p[k.COST_PARTICIPANT] = 0.0 * delta + idle, 1.0 * delta + idle
     # The winner's payoff term is booked on top of a participant's costs: the entry and carrying costs it pays
     # anyway, minus the joining cost it does not.
-    p[k.COST_WIN] = (cfg.carrying_cost + cfg.entry_cost) - (cfg.carrying_cost + cfg.joining_cost + cfg.entry_cost)
+    p[k.COST_WIN] = (cfg.carrying_cost + cfg.entry_cost) - (
+        cfg.carrying_cost + cfg.joining_cost + cfg.entry_cost
+    )
     p[k.BACKOFF_COST], p[k.PENALTY] = cfg.backoff_cost, cfg.bankruptcy_penalty
     p[k.MAX_BACKOFF], p[k.GAME_LENGTH] = cfg.max_backoff_duration, cfg.game_length
     p[k.HORIZON] = cfg.game_length + 1 if cfg.rules == "original" else cfg.game_length
@@ -92,18 +98,24 @@ class AuctionGame:
         if isinstance(n_games, bool) or not isinstance(n_games, numbers.Integral) or n_games < 1:
             raise ValueError(f"AuctionGame: n_games={n_games!r} is invalid: must be an integer >= 1")
         _check_seed(seed)
-        self._config = config
-        self._n_games = int(n_games)
-        self._rng = np.random.default_rng(seed)
-        self._rule = resolve_scoring(config.scoring, config.forward, config.mode, config.duration_rule)
-        self._params = rule_params(config)
-        self._thresholds = config.thresholds
-        self._scale = feature_scale(config)
-        self._n_read = 3 if self._params[k.DURATION_ACTION] else 2  # action columns read from a free seat
-        self._all = np.ones(self._n_games, dtype=bool)
+        self._config: AuctionConfig = config
+        self._n_games: int = int(n_games)
+        self._rng: np.random.Generator = np.random.default_rng(seed)
+        self._rule: ScoringRule = resolve_scoring(
+            config.scoring, config.forward, config.mode, config.duration_rule
+        )
+        self._params: np.ndarray = rule_params(config)
+        self._thresholds: np.ndarray = config.thresholds
+        self._scale: np.ndarray = feature_scale(config)
+        self._n_read: int = (
+            3 if self._params[k.DURATION_ACTION] else 2
+        )  # action columns read from a free seat
+        self._all: np.ndarray = np.ones(self._n_games, dtype=bool)
         # The step's scratch: every seat's clipped duration, every game's runner-up score.
-        self._durations = np.zeros((self._n_games, config.n_bidders))
-        self._runner_up = np.zeros(self._n_games)
+        self._durations: np.ndarray = np.zeros((self._n_games, config.n_bidders))
+        self._runner_up: np.ndarray = np.zeros(self._n_games)
+        self._snapshot: GameState | None = None
+        self._obs: np.ndarray = np.empty(0, dtype=np.float32)
         self._original: Any = None
         if config.rules == "original":
             from sb3_draco.envs.original_rules import OriginalRules
@@ -200,21 +212,37 @@ class AuctionGame:
         state = (st.seats, st.games, st.free, st.values, self._durations, self._runner_up)
         while True:
             status = k.paper_step(
-                a, active, scores, keys, critical, next_values, *rules, *state, out_f, out_b, out_g, game_end, winner, obs
+                a,
+                active,
+                scores,
+                keys,
+                critical,
+                next_values,
+                *rules,
+                *state,
+                out_f,
+                out_b,
+                out_g,
+                game_end,
+                winner,
+                obs,
             )
             if status == k.DONE:
                 break
             if status == k.NEED_SCORES:  # a Python rule scores the clipped bids
                 price = out_f[k.PRICE]
                 bid = np.where(np.isnan(price), cfg.min_price, price)
-                scores = np.ascontiguousarray(self._rule.score(bid, self._durations, cfg.forward), dtype=np.float64)
+                scores = np.ascontiguousarray(
+                    self._rule.score(bid, self._durations, cfg.forward), dtype=np.float64
+                )
             elif status == k.NEED_KEYS:  # one key per seat of every game, on steps with a tie
                 keys = self._rng.random((n, B))
             elif status == k.NEED_PRICES:
                 d_w = self._durations[np.arange(B), np.maximum(winner, 0)]
                 alone = float(self._params[k.ALONE_PRICE])
                 critical = np.ascontiguousarray(
-                    critical_payment(self._rule, self._runner_up, d_w, cfg.forward, alone, None), dtype=np.float64
+                    critical_payment(self._rule, self._runner_up, d_w, cfg.forward, alone, None),
+                    dtype=np.float64,
                 )
             else:
                 next_values = self._draw_values()
@@ -287,8 +315,9 @@ class AuctionGame:
 
     # ------------------------------------------------------------------ state
     def _init_state(self) -> None:
-        self._state = st = EngineState.new(self._config, self._n_games)
-        self._snapshot: GameState | None = None
+        self._state: EngineState = EngineState.new(self._config, self._n_games)
+        st = self._state
+        self._snapshot = None
         self._n_steps = 0
         if self._config.textbook:
             st.values = self._draw_values()

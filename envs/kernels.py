@@ -21,6 +21,7 @@ import math
 import numba
 import numpy as np
 
+from sb3_draco.envs.mechanisms import PRICE_FLOOR
 from sb3_draco.envs.state import (
     BACKOFF_END,
     BIDS,
@@ -37,7 +38,17 @@ from sb3_draco.envs.state import (
 )
 
 # Entries of the rule parameters (``params``, float64; flags are 0 or 1).
-(FORWARD, SECOND_PRICE, TEXTBOOK, DURATION_ACTION, RULE, MIN_PRICE, MAX_PRICE, MAX_DURATION, FIXED_DURATION) = range(9)
+(
+    FORWARD,
+    SECOND_PRICE,
+    TEXTBOOK,
+    DURATION_ACTION,
+    RULE,
+    MIN_PRICE,
+    MAX_PRICE,
+    MAX_DURATION,
+    FIXED_DURATION,
+) = range(9)
 (HAS_RESERVE_PRICE, RESERVE_PRICE, ALONE_PRICE, FINITE_RESERVE, INITIAL_RESERVE) = range(9, 14)
 (COST_IDLE, COST_PARTICIPANT, COST_WIN, BACKOFF_COST, PENALTY, MAX_BACKOFF) = range(14, 20)
 (GAME_LENGTH, HORIZON, JAIN_EMPTY, FAIRNESS, OWN_COST) = range(20, 25)
@@ -51,8 +62,6 @@ FREE, PARTICIPATED, WON, BACKED_OFF, BANKRUPT, GAME_OVER = range(6)
 CLEARING_PRICE, JAIN = range(2)
 # What paper_step returns.
 DONE, NEED_SCORES, NEED_KEYS, NEED_PRICES, NEED_VALUES = range(5)
-# duration_per_price divides by the price; a price 0 (textbook min_price=0) is scored at this floor instead.
-PRICE_FLOOR = 1e-12
 
 # Helpers take numbers, not arrays: a call with arrays counts references to them, which costs more than a rule.
 _jit = numba.njit(cache=True)
@@ -106,7 +115,11 @@ def paper_step(  # type: ignore[no-untyped-def]
     """One step of the active games (see the module docstring): DONE, or what the step needs first."""
     n_games, n = free.shape
     forward, rule = params[FORWARD] != 0.0, params[RULE]
-    finite_reserve, has_reserve_price, r = params[FINITE_RESERVE] != 0.0, params[HAS_RESERVE_PRICE] != 0.0, 0.0
+    finite_reserve, has_reserve_price, r = (
+        params[FINITE_RESERVE] != 0.0,
+        params[HAS_RESERVE_PRICE] != 0.0,
+        0.0,
+    )
     if has_reserve_price:
         r = params[RESERVE_PRICE]
 
@@ -211,7 +224,9 @@ def paper_step(  # type: ignore[no-untyped-def]
                 else:
                     clearing = _critical_price(runner_up[b], duration, rule, forward)
                 if has_reserve_price:
-                    clearing = (clearing if clearing >= r else r) if forward else (clearing if clearing <= r else r)
+                    clearing = (
+                        (clearing if clearing >= r else r) if forward else (clearing if clearing <= r else r)
+                    )
             # 7. The winner's payoff term, booked on top of a participant's costs.
             if params[TEXTBOOK]:
                 payment = clearing

@@ -10,7 +10,6 @@ reverse), which is the generalised Vickrey payment.
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -19,15 +18,12 @@ import numpy as np
 __all__ = [
     "SCORING_RULES",
     "ScoringRule",
-    "bind_score_into",
-    "bind_score_of_price",
     "critical_payment",
     "paper_win_payoff",
     "register_scoring_rule",
     "resolve_scoring",
     "resolve_scoring_name",
     "runner_up_score",
-    "score_into",
     "select_winner",
     "textbook_win_payoff",
 ]
@@ -36,7 +32,7 @@ ScoreFn = Callable[[np.ndarray, np.ndarray, bool], np.ndarray]
 CriticalFn = Callable[[np.ndarray, np.ndarray, bool], np.ndarray]
 
 # Prices may be 0 (textbook ``min_price=0``); service-per-price scores then use this floor instead of dividing by 0.
-_PRICE_FLOOR = 1e-12
+PRICE_FLOOR = 1e-12
 # From this many games on, select_winner uses primitives that are faster on large arrays (same results).
 _LARGE = 64
 
@@ -71,7 +67,7 @@ def _service_per_price_score(price: np.ndarray, duration: np.ndarray, forward: b
     # Forward: the seller prefers a high price for a long duration -> price * duration.
     if forward:
         return price * duration
-    return duration / np.maximum(price, _PRICE_FLOOR)
+    return duration / np.maximum(price, PRICE_FLOOR)
 
 
 def _service_per_price_critical(score: np.ndarray, duration: np.ndarray, forward: bool) -> np.ndarray:
@@ -128,106 +124,6 @@ def register_scoring_rule(
     rule = ScoringRule(name, score, critical_price, description)
     SCORING_RULES[name] = rule
     return rule
-
-
-ScoreIntoFn = Callable[..., object]  # (price, duration, out) or, masked, (price, duration, where, out)
-
-
-def score_into(rule: ScoringRule, forward: bool, min_price: float = 0.0, masked: bool = False) -> ScoreIntoFn:
-    """A function writing ``rule.score(price, duration, forward)`` into an output array.
-
-    Unmasked: ``f(price, duration, out)``. Masked: ``f(price, duration, where, out)`` writes only where ``where``
-    is True and leaves the other entries of ``out`` as they are. The built-in rules write with one ufunc call and
-    no temporary (the engine's hot path); the results are bit-for-bit those of ``rule.score``. With ``min_price
-    >= 1e-12`` (prices are clipped to it) the price floor of ``duration_per_price`` cannot bind and is skipped.
-    Any other rule is called and its result copied.
-
-    :param rule: the scoring rule
-    :param forward: the auction direction
-    :param min_price: the smallest price the caller passes
-    :param masked: return the masked form
-    """
-    if masked:
-        return _masked_score_into(rule, forward, min_price)
-    if rule.score is _price_score:
-        if forward:
-            return lambda price, duration, out: np.copyto(out, price)
-        return lambda price, duration, out: np.negative(price, out=out)
-    if rule.score is _service_per_price_score:
-        if forward:
-            return lambda price, duration, out: np.multiply(price, duration, out=out)
-        if min_price >= _PRICE_FLOOR:
-            return lambda price, duration, out: np.divide(duration, price, out=out)
-        return lambda price, duration, out: np.divide(duration, np.maximum(price, _PRICE_FLOOR), out=out)
-    score = rule.score
-    return lambda price, duration, out: np.copyto(out, score(price, duration, forward))
-
-
-def bind_score_into(
-    rule: ScoringRule,
-    forward: bool,
-    min_price: float,
-    price: np.ndarray,
-    duration: np.ndarray,
-    out: np.ndarray,
-) -> Callable[[], object]:
-    """``score_into(rule, forward, min_price)`` bound to fixed arrays: a call without arguments writes the scores
-    of ``price`` and ``duration`` (read at call time) into ``out``. The built-in rules are one ufunc call with its
-    arguments bound (no Python frame in between: an engine with few games calls it every step); same numbers.
-
-    :param rule: the scoring rule
-    :param forward: the auction direction
-    :param min_price: the smallest price the caller passes
-    :param price: the prices to score
-    :param duration: the durations to score
-    :param out: the output array
-    """
-    if rule.score is _price_score:
-        if forward:  # +x is x, bit for bit: the copy as a ufunc call
-            return functools.partial(np.positive, price, out)
-        return functools.partial(np.negative, price, out)
-    if rule.score is _service_per_price_score:
-        if forward:
-            return functools.partial(np.multiply, price, duration, out)
-        if min_price >= _PRICE_FLOOR:
-            return functools.partial(np.divide, duration, price, out)
-    write = score_into(rule, forward, min_price)
-    return lambda: write(price, duration, out)
-
-
-def bind_score_of_price(
-    rule: ScoringRule, forward: bool, min_price: float, duration: np.ndarray
-) -> Callable[[np.ndarray, np.ndarray], object]:
-    """``score_into(rule, forward, min_price)`` with ``duration`` bound: ``f(price, out)`` writes the scores of
-    ``price`` into ``out``; same numbers. For the built-in rules a NaN price scores NaN (no floating-point
-    exception).
-
-    :param rule: the scoring rule
-    :param forward: the auction direction
-    :param min_price: the smallest finite price the caller passes
-    :param duration: the durations to score (read at call time)
-    """
-    if rule.score is _service_per_price_score and not forward and min_price >= _PRICE_FLOOR:
-        return functools.partial(np.divide, duration)  # one ufunc call, no Python frame
-    write = score_into(rule, forward, min_price)
-    return lambda price, out: write(price, duration, out)
-
-
-def _masked_score_into(rule: ScoringRule, forward: bool, min_price: float) -> ScoreIntoFn:
-    if rule.score is _price_score:
-        if forward:
-            return lambda price, duration, where, out: np.copyto(out, price, where=where)
-        return lambda price, duration, where, out: np.negative(price, out=out, where=where)
-    if rule.score is _service_per_price_score:
-        if forward:
-            return lambda price, duration, where, out: np.multiply(price, duration, out=out, where=where)
-        if min_price >= _PRICE_FLOOR:
-            return lambda price, duration, where, out: np.divide(duration, price, out=out, where=where)
-        return lambda price, duration, where, out: np.divide(
-            duration, np.maximum(price, _PRICE_FLOOR), out=out, where=where
-        )
-    score = rule.score
-    return lambda price, duration, where, out: np.copyto(out, score(price, duration, forward), where=where)
 
 
 def resolve_scoring_name(name: str, forward: bool, mode: str, duration_rule: str) -> str:

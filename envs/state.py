@@ -72,7 +72,21 @@ class EngineState:
         values = np.full((n_games, config.n_bidders), np.nan)
         values.flags.writeable = False
         free = np.ones((n_games, config.n_bidders), dtype=bool)
-        return cls(seats, games, *seats, games[CLOCK], games[STEP_IN_GAME], games[BIDS:], free, values)
+        return cls(
+            seats=seats,
+            games=games,
+            reserve=seats[RESERVE],
+            since=seats[SINCE],
+            game_payoff=seats[GAME_PAYOFF],
+            paid=seats[PAID],
+            service_end=seats[SERVICE_END],
+            backoff_end=seats[BACKOFF_END],
+            clock=games[CLOCK],
+            step_in_game=games[STEP_IN_GAME],
+            market=games[BIDS:],
+            free=free,
+            values=values,
+        )
 
 
 @dataclass(frozen=True)

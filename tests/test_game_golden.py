@@ -31,7 +31,6 @@ from typing import Any
 import numpy as np
 import pytest
 
-import sb3_draco.envs.game as game_module
 from sb3_draco.envs.config import AuctionConfig
 from sb3_draco.envs.game import STEP_RESULT_FIELDS, AuctionGame, StepResult
 from sb3_draco.envs.mechanisms import SCORING_RULES, register_scoring_rule
@@ -387,43 +386,6 @@ def test_golden_trajectories(name: str) -> None:
 
 def test_golden_table_is_complete() -> None:
     assert sorted(GOLDEN) == sorted(_case_id(*case) for case in CASES)
-
-
-# The engine has one step for few games and one for many (chosen by n_games). They agree bit for bit except on
-# the sign of some zeros, as the engine always did: an input price -0.0 at a price floor +0.0 (textbook configs),
-# and an idle seat's payoff -0.0 without carrying cost (paper_fp_free_carrying). Paper configs where they agree:
-AGREEING_CONFIGS = (
-    "paper_fp",
-    "paper_fp_costs",
-    "paper_fp_odd_scores",
-    "paper_sp_reserve_price",
-    "paper_sp_reverse_action",
-    "paper_fp_unlimited",
-)
-
-
-@pytest.mark.parametrize("name", AGREEING_CONFIGS)
-def test_few_and_many_games_steps_agree(name: str, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Forced onto the other size, each step reproduces the golden trajectory of that size."""
-    monkeypatch.setattr(game_module, "_SMALL_BATCH", 1000)  # the few-games step at B = 64
-    assert trajectory_digest(name, 64, "masked") == GOLDEN[_case_id(name, 64, "masked")]
-    monkeypatch.setattr(game_module, "_SMALL_BATCH", 1)  # the many-games step at B = 7
-    assert trajectory_digest(name, 7, "masked") == GOLDEN[_case_id(name, 7, "masked")]
-
-
-@pytest.mark.parametrize("n_games", [1, 64])
-def test_sentinel_score_survives_second_price_steps(n_games: int) -> None:
-    """White-box: the engine's sentinel seat (score -max float, so that a game without bids has one best row)
-    is persistent; the second-price runner-up search must not overwrite it (results would stay right, through
-    the slow exact winner selection, but every later step would pay for it)."""
-    cfg = AuctionConfig.paper_sp(backoff_threshold=0.6)  # many games without any bid
-    game = AuctionGame(cfg, n_games=n_games, seed=0)
-    game.reset()
-    rng = np.random.default_rng(0)
-    free = np.ones((n_games, cfg.n_bidders), dtype=bool)
-    for _ in range(50):
-        free = game.step(random_actions(rng, cfg, n_games, free, None)).free
-        assert (game._masked_x[0] == -np.finfo(np.float64).max).all()
 
 
 def test_results_are_not_rewritten_by_later_steps() -> None:

@@ -1,11 +1,7 @@
-"""The few-games step's shortcuts (envs/game.py, ``_step_fast``): each one against the straightforward result.
-
-The golden trajectories (tests/test_game_golden.py) pin the numbers; these tests name the cases the shortcuts
-single out, so that a failure says which one broke: the bound score call of mechanisms.bind_score_into, the
-winner gather written straight into the market memory when every game has a winner (and not when some game has
-none), the clip in the actions' own layout with the price cap applied after it, the copied result dict, and the
-one-game forms (checked against game 0 of two identical games, and on ties and steps without bids).
-"""
+"""Cases of the step that a batch size or an event could single out: the market memory with a winner in every
+game and in some, the clearing price of a step that ends the game, the price cap, one game against two, ties
+and steps without bids. The golden trajectories (tests/test_game_golden.py) pin the numbers; these tests say
+which case broke."""
 
 from __future__ import annotations
 
@@ -16,13 +12,6 @@ import pytest
 
 from sb3_draco.envs.config import AuctionConfig
 from sb3_draco.envs.game import STEP_RESULT_FIELDS, AuctionGame
-from sb3_draco.envs.mechanisms import (
-    SCORING_RULES,
-    bind_score_into,
-    bind_score_of_price,
-    register_scoring_rule,
-    score_into,
-)
 from sb3_draco.envs.observation import FEATURE_INDEX, feature_scale
 
 _PRICE = FEATURE_INDEX["last_price"]
@@ -31,58 +20,6 @@ _DURATION = FEATURE_INDEX["last_duration"]
 
 def _bits(x: np.ndarray) -> bytes:
     return np.ascontiguousarray(x).tobytes()
-
-
-@pytest.mark.parametrize("name", ["price", "duration_per_price"])
-@pytest.mark.parametrize("forward", [True, False])
-@pytest.mark.parametrize("min_price", [0.0, 0.1])
-def test_bound_scores_equal_score_into_bit_for_bit(name: str, forward: bool, min_price: float) -> None:
-    rng = np.random.default_rng(0)
-    special = [min_price, 10.0] + ([-0.0, 0.0] if min_price == 0.0 else [min_price, 5.0])  # engine's range
-    price = np.concatenate([special, min_price + 10 * rng.random(20)]).reshape(4, 6)
-    duration = np.floor(rng.random((4, 6)) * 6)
-    rule = SCORING_RULES[name]
-    expected = np.empty_like(price)
-    score_into(rule, forward, min_price)(price, duration, expected)
-    out = np.full_like(price, 7.0)
-    write = bind_score_into(rule, forward, min_price, price, duration, out)
-    write()
-    assert _bits(out) == _bits(expected)
-    price *= 2.0  # the bound call reads its arrays when called
-    score_into(rule, forward, min_price)(price, duration, expected)
-    write()
-    assert _bits(out) == _bits(expected)
-
-
-@pytest.mark.parametrize("name", ["price", "duration_per_price"])
-@pytest.mark.parametrize("forward", [True, False])
-@pytest.mark.parametrize("min_price", [0.0, 0.1])
-def test_scores_of_a_price_argument_equal_score_into_and_keep_nan(
-    name: str, forward: bool, min_price: float
-) -> None:
-    rng = np.random.default_rng(1)
-    price = (min_price + 10 * rng.random(24)).reshape(4, 6)
-    price[1, 2] = price[3, 0] = np.nan  # not submitted: the one-game step scores its NaN price result
-    duration = np.floor(1 + rng.random((4, 6)) * 5)
-    rule = SCORING_RULES[name]
-    expected = np.empty_like(price)
-    with np.errstate(all="raise"):  # NaN prices raise no floating-point exception
-        score_into(rule, forward, min_price)(price, duration, expected)
-        out = np.full_like(price, 7.0)
-        bind_score_of_price(rule, forward, min_price, duration)(price, out)
-    assert _bits(out) == _bits(expected)
-    assert np.isnan(out[1, 2]) and np.isnan(out[3, 0]) and np.isfinite(np.delete(out, [8, 18])).all()
-
-
-def test_bound_scores_of_a_user_rule_call_it() -> None:
-    name = "test_fast_paths_rule"
-    register_scoring_rule(name, lambda p, d, forward: p * 3.0 - d, overwrite=True)
-    try:
-        price, duration, out = np.arange(6.0), np.ones(6), np.zeros(6)
-        bind_score_into(SCORING_RULES[name], True, 0.0, price, duration, out)()
-        np.testing.assert_array_equal(out, np.arange(6.0) * 3.0 - 1.0)
-    finally:
-        SCORING_RULES.pop(name, None)
 
 
 def _obs(raw: object, scale: float) -> np.ndarray:
@@ -136,23 +73,7 @@ def test_price_cap_after_the_clip_is_the_clip_with_the_capped_bound() -> None:
     g.reset()
     r = g.step(_actions([[1, 1, 1]], [[-3.0, 25.0, 3.5]], 9.7))
     np.testing.assert_array_equal(r.price, [[cfg.min_price, 4.0, 3.5]])
-    assert g._dur.tolist() == [[5.0], [5.0], [5.0]]  # rounded and clipped (white-box: the engine's buffer)
-
-
-def test_every_result_has_its_own_fields() -> None:
-    """The result dict is a copy of the quiet step's template: results never share their dict, the template
-    is never written (a quiet step after an eventful one has the quiet constants again)."""
-    cfg = AuctionConfig.paper_fp(n_bidders=2, initial_reserve=5.5)  # the loser of the first bid goes bankrupt
-    g = AuctionGame(cfg, n_games=1, seed=0)
-    g.reset()
-    busy = _actions([[0.0, 0.0]], [[1.0, 1.0]])  # nobody bids: the carrying cost only
-    eventful = g.step(_actions([[1, 1]], [[1.0, 2.0]], 1.0))
-    assert eventful.bankrupt.any()
-    quiet = g.step(busy)
-    assert not quiet.bankrupt.any() and not quiet.refill.any() and np.isnan(quiet.game_payoff).all()
-    assert vars(eventful) is not vars(quiet)
-    assert list(vars(quiet)) == list(STEP_RESULT_FIELDS)
-    assert eventful.bankrupt.any()  # unchanged by the later step
+    assert r.winner[0] == 0 and r.payment[0, 0] == cfg.min_price * 5.0  # duration 9.7 -> 5
 
 
 def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
@@ -170,10 +91,8 @@ def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
     ],
 )
 def test_one_game_is_game_zero_of_two_identical_games(make: object) -> None:
-    """One game takes its own shortcuts (the best row by argmax, the scores of the NaN price result, the cost
-    terms and the winner's spread as matrix products, the winner index as a constant, the bankruptcy test by
-    argmin); every result field, bit for bit, is that of game 0 of two games fed the same actions. Paper mode
-    with continuous prices inside the bounds draws nothing (no ties), so the two engines stay comparable."""
+    """Every result field of one game, bit for bit, is that of game 0 of two games fed the same actions. Paper
+    mode with continuous prices inside the bounds draws nothing (no ties), so the two engines stay comparable."""
     cfg = make()  # type: ignore[operator]
     one, two = AuctionGame(cfg, n_games=1, seed=3), AuctionGame(cfg, n_games=2, seed=3)
     one.reset(), two.reset()
@@ -194,7 +113,7 @@ def test_one_game_is_game_zero_of_two_identical_games(make: object) -> None:
     assert 0 < winners < 300 and bankrupt > 0  # both branches of the winner and the bankruptcy test ran
 
 
-def test_one_game_ties_and_no_bids_take_the_exact_path() -> None:
+def test_one_game_ties_and_no_bids() -> None:
     """Two seats tied at the best score share the wins (uniform draw); without bids nobody wins."""
     cfg = AuctionConfig.paper_fp(n_bidders=3, initial_reserve=math.inf)
     wins = np.zeros(3, dtype=int)
