@@ -1,44 +1,33 @@
-"""Speed of the auction engine and of the single-seat gymnasium view.
+"""Speed of the auction engine against a plain-numpy formulation of the same step, and of the views.
 
-Prints, in one run: microseconds per joint step of one 6-bidder paper game (n_games=1), nanoseconds per
-game-step at n_games = 1, 64, 1024, 16384 (paper FP and textbook SP), subset stepping (a random 70 % of the games
-active per step), ``BidderEnv.step`` with scripted opponents, then the targets, as Markdown tables for
-docs/benchmarks.md. A gymnasium CartPole-v1 step with ``action_space.sample()`` is timed in the single game's
-repeats: the anchors (auction-theory-anchors.md, 3.1) measured it at 10.4 us on the machine the targets come
-from, so its time here says how fast this host is against that machine, and roughly what the single game
-would take there (roughly: Python-bound and numpy-call-bound code do not slow down alike on a loaded host).
+Prints, in one run, as Markdown tables for docs/benchmarks.md:
+
+* the engine's step and the straightforward vectorised numpy step of ``benchmarks/numpy_step.py`` (one numpy
+  operation per rule, no tricks), timed in the same repeats: one 6-bidder paper FP game (us per joint step) and
+  1,024 and 16,384 games (ns per game-step), with the ratio engine / numpy (first checked to give the same
+  numbers on the timed actions);
+* masked steps (``active=``) at 1,024 games: one active game and a random 70 %, against the full step;
+* the first call in a fresh process: the import, then the first step, with an empty numba cache (compilation)
+  and again with the cache it left (loading);
+* the views per decision next to the engine: ``BidderEnv.step`` (one game), ``AuctionVecEnv.step`` (1,024
+  games, ``sync="decision"`` and ``"step"``, per game-decision), ``LockstepGame.step`` and
+  ``AuctionParallelEnv.step`` (per seat-decision);
+* a gymnasium CartPole-v1 step (host speed: 10.4 us on the anchors' machine, auction-theory-anchors.md 3.1).
 
 Method: random actions (and masks) are precomputed outside the timed loop; one warm-up pass; every measurement
-is repeated, and each repeat is interleaved with a *baseline*: the time of one plain numpy call,
-``np.add(a, b, out=c)`` on 6 float64 elements. On a machine shared with other processes the absolute figures
-move with the load; the baseline moves with it, so the normalised figure (time / baseline, i.e. "plain numpy
-calls per step") is the comparable one. Figures are the fastest repeat ("best", the least disturbed) and the
-median; the normalised figure uses the best step time and the best baseline of the same measurement.
+is repeated, each repeat interleaved with a baseline (one ``np.add`` on 6 float64) and with the other runs of
+its table, so that they see the same machine load; the figures are the fastest repeat ("best") and the median.
+``--compare REF`` also times the engine of git revision REF (or a directory with its files) in the same repeats.
 
-``--compare REF`` also times a reference engine (the engine files of git revision REF, e.g. ``f48b7bb``, or of
-a directory holding ``game.py``, ``mechanisms.py``, ``original_rules.py``, ``observation.py``), interleaved with
-the current one in every repeat, and prints both and the speed-up. ``--instructions`` counts the instructions
-per step of fixed workloads with ``valgrind --tool=callgrind`` (repeatable on a noisy machine; only the steps are
-counted: the workload runs inside ``functools.reduce``, the one function callgrind collects), for the current
-engine and, with ``--compare``, the reference.
-
-``--clock cpu`` times with this thread's CPU time instead of the wall clock (the baseline too): on a machine with
-more runnable processes than cores it leaves out the waits for a core (it still sees the caches and memory
-bandwidth shared with the others).
-
-Usage: ``python benchmarks/env_step.py [--repeats 9] [--scale 1.0] [--quick] [--compare REF] [--instructions]
-[--instructions-only] [--clock wall|cpu]``
+Usage: ``python benchmarks/env_step.py [--repeats 9] [--scale 1.0] [--compare REF]``
 """
 
 from __future__ import annotations
 
 import argparse
-import functools
 import importlib
 import os
 import platform
-import re
-import shutil
 import statistics
 import subprocess
 import sys
@@ -53,12 +42,11 @@ from typing import Any
 import numpy as np
 
 from sb3_draco.envs.config import AuctionConfig
-from sb3_draco.envs.game import AuctionGame
+from sb3_draco.envs.game import STEP_RESULT_FIELDS, AuctionGame
 
-TARGET_SINGLE_US = 20.0  # us per joint step, one 6-bidder paper game
-TARGET_BATCH_NS = 300.0  # ns per game-step at n_games >= 1024
-# The anchors' measured gymnasium CartPole-v1 step with action_space.sample() (auction-theory-anchors.md, 3.1):
-# timed here alongside the single game, it says how fast this host is against the machine the targets came from.
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from numpy_step import NumpyStep
+
 ANCHOR_CARTPOLE_US = 10.4
 ROOT = Path(__file__).resolve().parents[1]
 ENGINE_FILES = ("game.py", "mechanisms.py", "original_rules.py", "observation.py")
@@ -162,14 +150,19 @@ def engine_run(
     cfg: AuctionConfig,
     n_games: int,
     steps: int,
-    active_share: float | None = None,
+    active: float | int | None = None,
 ) -> Callable[[], None]:
-    """A closure running ``steps`` engine steps with precomputed random actions (and masks)."""
+    """A closure running ``steps`` engine steps with precomputed random actions and, with ``active``, masks: a
+    random share of the games (a float) or that many random games (an int)."""
     game = engine(cfg, n_games=n_games, seed=0)
     game.reset()
     pool = engine_actions(cfg, n_games, min(steps, 64))
     rng = np.random.default_rng(1)
-    masks = [rng.random(n_games) < active_share for _ in pool] if active_share is not None else None
+    masks = None
+    if isinstance(active, float):
+        masks = [rng.random(n_games) < active for _ in pool]
+    elif isinstance(active, int):
+        masks = [np.isin(np.arange(n_games), rng.choice(n_games, active, replace=False)) for _ in pool]
     step = game.step
     schedule = [pool[i % len(pool)] for i in range(steps)]
     if masks is None:
@@ -186,13 +179,6 @@ def engine_run(
             step(a, m)
 
     return run_masked
-
-
-def time_engine(
-    cfg: AuctionConfig, n_games: int, steps: int, repeats: int, active_share: float | None = None
-) -> Figure:
-    """Seconds per joint step (all games); with ``active_share``, a random mask with that share is passed."""
-    return measure(engine_run(AuctionGame, cfg, n_games, steps, active_share), steps, repeats)
 
 
 def cartpole_run(steps: int) -> Callable[[], None]:
@@ -212,155 +198,122 @@ def cartpole_run(steps: int) -> Callable[[], None]:
     return run
 
 
-def time_bidder_env(steps: int, repeats: int) -> Figure | str:
-    """Seconds per ``BidderEnv.step`` (paper FP, seat 0, default scripted opponents), or why it could not run."""
-    try:
-        from sb3_draco.envs.bidder_env import BidderEnv
-    except ImportError as exc:  # written by another module; may not exist yet
-        return f"n/a (sb3_draco.envs.bidder_env.BidderEnv not importable: {exc})"
-    env = BidderEnv(config=AuctionConfig.paper_fp(), seat=0)
-    env.reset(seed=0)
-    env.action_space.seed(0)
-    pool = [env.action_space.sample() for _ in range(min(steps, 256))]
+def check_same_step(cfg: AuctionConfig, n_games: int, steps: int = 200) -> None:
+    """The engine and the numpy step give the same numbers on the benchmark's actions (else: exit)."""
+    game, ref = AuctionGame(cfg, n_games=n_games, seed=0), NumpyStep(cfg, n_games, seed=0)
+    for t, a in enumerate(engine_actions(cfg, n_games, steps, seed=7)):
+        r, expected = game.step(a), ref.step(a)
+        for name in STEP_RESULT_FIELDS:
+            got = np.asarray(getattr(r, name), dtype=np.float64)
+            want = np.asarray(expected[name], dtype=np.float64)
+            if not np.allclose(got, want, rtol=1e-12, atol=1e-12, equal_nan=True):
+                raise SystemExit(
+                    f"numpy step differs from the engine: {cfg} n_games={n_games} step {t} {name}"
+                )
+
+
+def numpy_run(cfg: AuctionConfig, n_games: int, steps: int) -> Callable[[], None]:
+    """A closure running ``steps`` numpy steps with the engine's precomputed actions."""
+    ref = NumpyStep(cfg, n_games, seed=0)
+    pool = engine_actions(cfg, n_games, min(steps, 64))
     schedule = [pool[i % len(pool)] for i in range(steps)]
 
     def run() -> None:
         for a in schedule:
-            _, _, terminated, truncated, _ = env.step(a)
+            ref.step(a)
+
+    return run
+
+
+FIRST_CALL = """
+import time
+start = time.perf_counter()
+import numpy as np
+from sb3_draco.envs import AuctionConfig, AuctionGame
+imported = time.perf_counter()
+for cfg in (AuctionConfig.paper_fp(), AuctionConfig.textbook_sp()):
+    AuctionGame(cfg, n_games=1, seed=0).step(np.tile([1.0, 5.0, 2.0], (1, cfg.n_bidders, 1)))
+print(imported - start, time.perf_counter() - imported)
+"""
+
+
+def first_call() -> list[tuple[str, float, float]]:
+    """(case, import seconds, first steps seconds) in fresh processes: empty numba cache, then that cache."""
+    out = []
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        for case in ("empty cache (compilation)", "cache of the previous run (loading)"):
+            proc = subprocess.run(
+                [sys.executable, "-c", FIRST_CALL], capture_output=True, text=True, env=env, check=True
+            )
+            imported, first = (float(x) for x in proc.stdout.split())
+            out.append((case, imported, first))
+    return out
+
+
+def view_runs(steps: int) -> list[tuple[str, str, float, Callable[[], None]]]:
+    """(name, unit, decisions per timed unit, run) of every view: ``steps`` view steps per run."""
+    from sb3_draco.envs import AuctionParallelEnv, AuctionVecEnv, BidderEnv, LockstepGame
+
+    cfg = AuctionConfig.paper_fp()
+    runs: list[tuple[str, str, float, Callable[[], None]]] = []
+    env = BidderEnv(config=cfg, seat=0)
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    pool = [env.action_space.sample() for _ in range(64)]
+
+    def bidder() -> None:
+        for i in range(steps):
+            _, _, terminated, truncated, _ = env.step(pool[i % 64])
             if terminated or truncated:
                 env.reset()
 
-    return measure(run, steps, repeats)
+    runs.append(("BidderEnv.step, paper FP, scripted opponents, 1 game", "us / decision", 1.0, bidder))
+    for sync in ("decision", "step"):
+        venv = AuctionVecEnv(config=cfg, n_games=1024, sync=sync, seed=0)
+        venv.reset()
+        acts = [np.random.default_rng(i).random((1024, venv.action_space.shape[0])) for i in range(8)]
+
+        def vec(venv: Any = venv, acts: list[np.ndarray] = acts) -> None:
+            for i in range(max(1, steps // 100)):
+                venv.step(acts[i % 8])
+
+        runs.append((f'AuctionVecEnv.step, sync="{sync}", 1,024 games', "ns / game-decision", 1024.0, vec))
+    lock = LockstepGame(cfg, n_games=1024, seed=0)
+    lock.reset()
+    lock_acts = [np.random.default_rng(i).random((1024, cfg.n_bidders, lock.action_map.size)) for i in range(8)]
+
+    def lockstep() -> None:
+        for i in range(max(1, steps // 100)):
+            lock.step(lock_acts[i % 8])
+
+    runs.append(
+        ("LockstepGame.step, 1,024 games x 6 seats", "ns / seat-decision", 1024.0 * cfg.n_bidders, lockstep)
+    )
+    par = AuctionParallelEnv(config=cfg, seed=0)
+    par.reset(seed=0)
+    par_acts = [{agent: par.action_space(agent).sample() for agent in par.possible_agents} for _ in range(64)]
+
+    def parallel() -> None:
+        for i in range(steps):
+            par.step(par_acts[i % 64])
+            if not par.agents:
+                par.reset()
+
+    runs.append(
+        ("AuctionParallelEnv.step, 1 game x 6 seats", "us / seat-decision", float(cfg.n_bidders), parallel)
+    )
+    return runs
 
 
-# ------------------------------------------------------------------ instruction counts (callgrind)
-PRESETS: dict[str, Callable[[], AuctionConfig]] = {
-    "paper_fp": AuctionConfig.paper_fp,
-    "paper_sp": AuctionConfig.paper_sp,
-    "textbook_sp": AuctionConfig.textbook_sp,
-    "textbook_fp": AuctionConfig.textbook_fp,
-    "original_fp": AuctionConfig.original_fp,
-}
-INSTRUCTION_CASES = (
-    ("paper_fp", 1, 1000, None),
-    ("textbook_sp", 1, 1000, None),
-    ("paper_sp", 1, 1000, None),
-    ("paper_fp", 64, 200, None),
-    ("paper_fp", 64, 200, 0.7),
-    ("paper_fp", 1024, 40, None),
-    ("textbook_sp", 1024, 40, None),
-    ("paper_fp", 16384, 4, None),
-    ("textbook_sp", 16384, 4, None),
-)
-
-
-def run_workload(spec: str, ref: str | None) -> None:
-    """The fixed workload ``preset:n_games:steps[:active_share]``: 20 warm-up steps, then the counted steps
-    inside ``functools.reduce`` (what ``--toggle-collect=functools_reduce`` collects)."""
-    parts = spec.split(":")
-    preset, n_games, steps = parts[0], int(parts[1]), int(parts[2])
-    share = float(parts[3]) if len(parts) > 3 else None
-    engine = load_reference(ref).AuctionGame if ref else AuctionGame
-    cfg = PRESETS[preset]()
-    pool = engine_actions(cfg, n_games, 64)
-    rng = np.random.default_rng(1)
-    masks = [rng.random(n_games) < share if share is not None else None for _ in pool]
-    game = engine(cfg, n_games=n_games, seed=0)
-    game.reset()
-    for i in range(20):
-        game.step(pool[i % 64], masks[i % 64])
-    step = game.step
-    schedule = [(pool[i % 64], masks[i % 64]) for i in range(steps)]
-
-    def one(acc: int, item: tuple[np.ndarray, np.ndarray | None]) -> int:
-        step(item[0], item[1])
-        return acc
-
-    functools.reduce(one, schedule, 0)
-
-
-def count_instructions(spec: str, ref: str | None) -> float | None:
-    """Instructions per step of the workload ``spec`` under callgrind (None if valgrind is missing/failed)."""
-    valgrind = shutil.which("valgrind")
-    if valgrind is None:
-        return None
-    with tempfile.TemporaryDirectory() as tmp:
-        cmd = [
-            valgrind,
-            "--tool=callgrind",
-            "--collect-atstart=no",
-            "--toggle-collect=functools_reduce",
-            f"--callgrind-out-file={tmp}/cg.out",
-            sys.executable,
-            str(Path(__file__).resolve()),
-            "--workload",
-            spec,
-        ]
-        if ref:
-            cmd += ["--compare", ref]
-        proc = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
-    found = re.search(r"Collected\s*:\s*(\d+)", proc.stderr)
-    if proc.returncode != 0 or found is None:
-        return None
-    return int(found.group(1)) / int(spec.split(":")[2])
-
-
-def print_instructions(ref: str | None) -> None:
-    print()
-    print("Instructions per engine step (valgrind --tool=callgrind, only the steps counted; repeatable):")
-    print()
-    if ref:
-        print(
-            f"| workload (preset:n_games:steps[:active share]) | reference {ref} | current | current / reference |"
-        )
-        print("|---|---:|---:|---:|")
-    else:
-        print("| workload (preset:n_games:steps[:active share]) | current |")
-        print("|---|---:|")
-    for preset, n_games, steps, share in INSTRUCTION_CASES:
-        spec = f"{preset}:{n_games}:{steps}" + ("" if share is None else f":{share}")
-        now = count_instructions(spec, None)
-        if now is None:
-            print(f"| {spec} | n/a (valgrind missing or failed) |")
-            continue
-        if ref:
-            old = count_instructions(spec, ref)
-            ratio = f"{now / old:.2f}" if old else "n/a"
-            print(f"| {spec} | {old or float('nan'):,.0f} | {now:,.0f} | {ratio} |")
-        else:
-            print(f"| {spec} | {now:,.0f} |")
-
-
-# ------------------------------------------------------------------ main
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=(__doc__ or "").split("\n")[0])
     parser.add_argument("--repeats", type=int, default=9, help="timed repeats (best and median reported)")
     parser.add_argument("--scale", type=float, default=1.0, help="multiplier of the number of timed steps")
-    parser.add_argument("--quick", action="store_true", help="skip n_games=16384 and the BidderEnv figure")
     parser.add_argument("--compare", metavar="REF", help="also time the engine of git revision/directory REF")
-    parser.add_argument("--instructions", action="store_true", help="count instructions per step (valgrind)")
-    parser.add_argument(
-        "--clock",
-        choices=sorted(CLOCKS),
-        default="wall",
-        help="wall time, or this thread's CPU time (less sensitive to other processes waiting for the cores)",
-    )
-    parser.add_argument(
-        "--instructions-only",
-        action="store_true",
-        help="only count instructions per step (valgrind; no timing, a few minutes on a loaded machine)",
-    )
-    parser.add_argument("--workload", metavar="SPEC", help=argparse.SUPPRESS)  # internal: the callgrind run
     args = parser.parse_args(argv)
-    if args.workload:
-        run_workload(args.workload, args.compare)
-        return 0
-    if args.instructions_only:
-        print_instructions(args.compare)
-        return 0
     if args.repeats < 1 or not args.scale > 0:
         parser.error("--repeats must be >= 1 and --scale > 0")
-    _clock[0] = CLOCKS[args.clock]
     reference = load_reference(args.compare).AuctionGame if args.compare else None
 
     def steps_for(n_games: int) -> int:
@@ -368,161 +321,89 @@ def main(argv: list[str] | None = None) -> int:
 
     print(
         f"# env_step benchmark: {platform.processor() or platform.machine()}, python {platform.python_version()}, "
-        f"numpy {np.__version__}, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}, "
-        f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}, clock {args.clock}"
+        f"numpy {np.__version__}, load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}"
         + (f", reference engine {args.compare}" if args.compare else "")
     )
-    sizes = (1, 64, 1024) if args.quick else (1, 64, 1024, 16384)
-    rows: list[
-        tuple[str, str, float, float, float, float]
-    ] = []  # name, unit, best, median, baseline ns, norm
-    compared: list[tuple[str, str, Figure, Figure, float]] = []  # name, unit, reference, current, scale
-
-    host: list[Figure] = []  # CartPole-v1, timed in the single game's repeats
-
-    def timed(
-        name: str,
-        unit: str,
-        cfg: AuctionConfig,
-        n_games: int,
-        scale: float,
-        share: float | None,
-        with_host: bool = False,
-    ) -> Figure:
+    cfg = AuctionConfig.paper_fp()
+    print()
+    print(
+        "Engine against the numpy step (same repeats; ratio = engine best / numpy best, and of the medians):"
+    )
+    print()
+    header = (
+        "| n_games | unit | numpy best | numpy median | engine best | engine median | engine / numpy (best) |"
+    )
+    header += " engine / numpy (median) |"
+    if reference is not None:
+        header += f" {args.compare} best | engine / {args.compare} (best) |"
+    print(header)
+    print("|" + "---:|" * (header.count("|") - 1))
+    cart: Figure | None = None
+    for n_games in (1, 1024, 16384):
+        check_same_step(cfg, n_games, steps=50 if n_games > 1 else 300)
         steps = steps_for(n_games)
-        runs = [engine_run(AuctionGame, cfg, n_games, steps, share)]
+        runs = [numpy_run(cfg, n_games, steps), engine_run(AuctionGame, cfg, n_games, steps)]
         if reference is not None:
-            runs.append(engine_run(reference, cfg, n_games, steps, share))
-        if with_host:
+            runs.append(engine_run(reference, cfg, n_games, steps))
+        if n_games == 1:
             runs.append(cartpole_run(steps))
         figs = measure_many(runs, steps, args.repeats)
-        fig = figs[0]
-        rows.append((name, unit, fig.best * scale, fig.median * scale, fig.baseline * 1e9, fig.normalised))
+        if n_games == 1:
+            cart = figs.pop()
+        scale, unit = (1e6, "us / joint step") if n_games == 1 else (1e9 / n_games, "ns / game-step")
+        numpy_fig, engine_fig = figs[0], figs[1]
+        row = (
+            f"| {n_games} | {unit} | {numpy_fig.best * scale:.3g} | {numpy_fig.median * scale:.3g} | "
+            f"{engine_fig.best * scale:.3g} | {engine_fig.median * scale:.3g} | "
+            f"{engine_fig.best / numpy_fig.best:.3f} | {engine_fig.median / numpy_fig.median:.3f} |"
+        )
         if reference is not None:
-            compared.append((name, unit, figs[1], fig, scale))
-        if with_host:
-            cart = figs[-1]
-            host.append(cart)
-            rows.append(
-                (
-                    "gymnasium CartPole-v1 step + action_space.sample() (host speed)",
-                    "us / step",
-                    cart.best * 1e6,
-                    cart.median * 1e6,
-                    cart.baseline * 1e9,
-                    cart.normalised,
-                )
-            )
-        return fig
-
-    single = timed(
-        "AuctionGame.step, paper FP, 6 bidders, n_games=1",
-        "us / joint step",
-        AuctionConfig.paper_fp(),
-        1,
-        1e6,
-        None,
-        with_host=True,
-    )
-    batch: dict[tuple[str, int], Figure] = {}
-    for label, cfg in (("paper FP", AuctionConfig.paper_fp()), ("textbook SP", AuctionConfig.textbook_sp())):
-        for n_games in sizes:
-            batch[(label, n_games)] = timed(
-                f"AuctionGame.step, {label}, n_games={n_games}",
-                "ns / game-step",
-                cfg,
-                n_games,
-                1e9 / n_games,
-                None,
-            )
-    for n_games in (64, 1024):
-        timed(
-            f"AuctionGame.step(active=70 % mask), paper FP, n_games={n_games}",
-            "ns / game-step (all games)",
-            AuctionConfig.paper_fp(),
-            n_games,
-            1e9 / n_games,
-            0.7,
-        )
-    if not args.quick:
-        env_fig = time_bidder_env(steps_for(1), args.repeats)
-        if isinstance(env_fig, str):
-            print(f"BidderEnv.step: {env_fig}")
-        else:
-            rows.append(
-                (
-                    "BidderEnv.step, paper FP, scripted opponents",
-                    "us / step",
-                    env_fig.best * 1e6,
-                    env_fig.median * 1e6,
-                    env_fig.baseline * 1e9,
-                    env_fig.normalised,
-                )
-            )
+            row += f" {figs[2].best * scale:.3g} | {engine_fig.best / figs[2].best:.3f} |"
+        print(row)
 
     print()
-    print("Best = fastest repeat, median = median repeat; baseline = one np.add(a, b, out=c) on 6 float64")
     print(
-        "elements, measured between the repeats; normalised = best time / best baseline (plain numpy calls)."
+        "Masked steps, 1,024 games (ns per game-step of all games; ratio to the full step of the same repeats):"
     )
     print()
-    print("| measurement | unit | best | median | baseline (ns) | normalised (calls) |")
-    print("|---|---|---:|---:|---:|---:|")
-    for name, unit, best, median, base_ns, norm in rows:
-        print(f"| {name} | {unit} | {best:.3g} | {median:.3g} | {base_ns:.0f} | {norm:.0f} |")
-    if compared:
-        print()
+    print("| active games | best | median | best / full best |")
+    print("|---|---:|---:|---:|")
+    steps = steps_for(1024)
+    figs = measure_many(
+        [engine_run(AuctionGame, cfg, 1024, steps, active) for active in (None, 1, 0.7)], steps, args.repeats
+    )
+    for label, fig in zip(("all (no mask)", "one (at random)", "a random 70 %"), figs):
         print(
-            f"Against the reference engine {args.compare} (timed in the same repeats; speed-up = reference best /"
+            f"| {label} | {fig.best * 1e9 / 1024:.3g} | {fig.median * 1e9 / 1024:.3g} | {fig.best / figs[0].best:.3f} |"
         )
-        print("current best, and of the medians):")
-        print()
-        print("| measurement | unit | reference best | current best | speed-up (best) | speed-up (median) |")
-        print("|---|---|---:|---:|---:|---:|")
-        for name, unit, old, new, scale in compared:
-            print(
-                f"| {name} | {unit} | {old.best * scale:.3g} | {new.best * scale:.3g} | "
-                f"{old.best / new.best:.2f} | {old.median / new.median:.2f} |"
-            )
+
+    print()
+    print("First call in a fresh process (two presets, paper FP then textbook SP; seconds):")
+    print()
+    print("| numba cache | import | first steps |")
+    print("|---|---:|---:|")
+    for case, imported, first in first_call():
+        print(f"| {case} | {imported:.2f} | {first:.2f} |")
+
     print()
     print(
-        "Targets (absolute times, compared with the best repeat; 'target in calls' = target / baseline of this"
+        "Views, paper FP, per decision (engine per game-step measured above; best and median of the repeats):"
     )
-    print("run, i.e. the budget in plain numpy calls on this machine at this load):")
     print()
-    print("| target | best | median | target | best / target | target in calls | pass |")
-    print("|---|---:|---:|---:|---:|---:|---|")
-    checks = [("us per joint step, one 6-bidder paper game", single, 1e6, TARGET_SINGLE_US, 1e-6)]
-    for label in ("paper FP", "textbook SP"):
-        for n_games in sizes:
-            if n_games >= 1024:
-                checks.append(
-                    (
-                        f"ns per game-step, {label}, n_games={n_games}",
-                        batch[(label, n_games)],
-                        1e9 / n_games,
-                        TARGET_BATCH_NS,
-                        1e-9 * n_games,
-                    )
-                )
-    for name, fig, scale, target, to_seconds in checks:
-        ratio = fig.best * scale / target
-        in_calls = target * to_seconds / fig.baseline
-        print(
-            f"| {name} | {fig.best * scale:.3g} | {fig.median * scale:.3g} | {target:g} | {ratio:.2f} | "
-            f"{in_calls:.0f} | {'yes' if ratio <= 1 else 'no'} |"
-        )
-    factor = host[0].best * 1e6 / ANCHOR_CARTPOLE_US
+    print("| view | unit | best | median |")
+    print("|---|---|---:|---:|")
+    steps = steps_for(1)
+    views = view_runs(steps)
+    for (name, unit, per, _), fig in zip(views, [measure(run, 1, args.repeats) for *_, run in views]):
+        units = (steps if "1,024" not in name else max(1, steps // 100)) * per
+        scale = 1e6 if unit.startswith("us") else 1e9
+        print(f"| {name} | {unit} | {fig.best / units * scale:.3g} | {fig.median / units * scale:.3g} |")
+    assert cart is not None
     print()
     print(
-        f"Host speed: CartPole-v1 takes {host[0].best * 1e6:.3g} us per step here (best repeat, timed alongside the"
+        f"Host speed: CartPole-v1 takes {cart.best * 1e6:.3g} us per step here (best repeat, timed with the single "
+        f"game) against {ANCHOR_CARTPOLE_US:g} us on the anchors' machine ({cart.best * 1e6 / ANCHOR_CARTPOLE_US:.2f}x)."
     )
-    print(
-        f"single game) against {ANCHOR_CARTPOLE_US:g} us on the anchors' machine: this host is {factor:.2f}x that "
-        f"machine's time, so the single game would take about {single.best * 1e6 / factor:.3g} us there."
-    )
-    if args.instructions:
-        print_instructions(args.compare)
     return 0
 
 
