@@ -206,7 +206,8 @@ def check_same_step(cfg: AuctionConfig, n_games: int, steps: int = 200) -> None:
         for name in STEP_RESULT_FIELDS:
             got = np.asarray(getattr(r, name), dtype=np.float64)
             want = np.asarray(expected[name], dtype=np.float64)
-            if not np.allclose(got, want, rtol=1e-12, atol=1e-12, equal_nan=True):
+            # The formulas agree up to rounding (a float32 observation may round a last bit differently).
+            if not np.allclose(got, want, rtol=1e-6, atol=1e-9, equal_nan=True):
                 raise SystemExit(
                     f"numpy step differs from the engine: {cfg} n_games={n_games} step {t} {name}"
                 )

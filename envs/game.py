@@ -35,12 +35,13 @@ _NONE, _NO_PRICES = np.zeros((0, 0)), np.zeros(0)  # what the step has not asked
 
 
 def rule_params(config: AuctionConfig) -> np.ndarray:
-    """The configuration as the compiled step reads it (``kernels.params`` entries).
+    """The configuration as the compiled step reads it: the ``kernels`` entries, the feature scales, the seats'
+    backoff thresholds.
 
     :param config: the game configuration
     """
     cfg = config
-    p = np.zeros(k.N_PARAMS)
+    p = np.zeros(k.SCALE)
     rule = resolve_scoring(cfg.scoring, cfg.forward, cfg.mode, cfg.duration_rule)
     builtin = rule is SCORING_RULES.get(rule.name) and rule.name in _BUILT_IN_RULES
     p[k.FORWARD], p[k.SECOND_PRICE], p[k.TEXTBOOK] = (
@@ -72,7 +73,7 @@ def rule_params(config: AuctionConfig) -> np.ndarray:
     p[k.HORIZON] = cfg.game_length + 1 if cfg.rules == "original" else cfg.game_length
     p[k.JAIN_EMPTY], p[k.FAIRNESS] = cfg.jain_empty_value, cfg.extrinsic_signal == "fairness"
     p[k.OWN_COST] = cfg.carrying_cost
-    return p
+    return np.concatenate([p, feature_scale(cfg), cfg.thresholds])
 
 
 class AuctionGame:
@@ -105,15 +106,10 @@ class AuctionGame:
             config.scoring, config.forward, config.mode, config.duration_rule
         )
         self._params: np.ndarray = rule_params(config)
-        self._thresholds: np.ndarray = config.thresholds
-        self._scale: np.ndarray = feature_scale(config)
         self._n_read: int = (
             3 if self._params[k.DURATION_ACTION] else 2
         )  # action columns read from a free seat
         self._all: np.ndarray = np.ones(self._n_games, dtype=bool)
-        # The step's scratch: every seat's clipped duration, every game's runner-up score.
-        self._durations: np.ndarray = np.zeros((self._n_games, config.n_bidders))
-        self._runner_up: np.ndarray = np.zeros(self._n_games)
         self._snapshot: GameState | None = None
         self._obs: np.ndarray = np.empty(0, dtype=np.float32)
         self._original: Any = None
@@ -208,8 +204,7 @@ class AuctionGame:
         winner, obs = np.empty(B, dtype=np.int64), np.empty((B, n, N_FEATURES), dtype=np.float32)
         scores = keys = next_values = _NONE
         critical = _NO_PRICES
-        rules = (self._thresholds, self._params, self._scale)
-        state = (st.seats, st.games, st.free, st.values, self._durations, self._runner_up)
+        state = (st.seats, st.games, st.free, st.values)
         while True:
             status = k.paper_step(
                 a,
@@ -218,7 +213,7 @@ class AuctionGame:
                 keys,
                 critical,
                 next_values,
-                *rules,
+                self._params,
                 *state,
                 out_f,
                 out_b,
@@ -233,15 +228,15 @@ class AuctionGame:
                 price = out_f[k.PRICE]
                 bid = np.where(np.isnan(price), cfg.min_price, price)
                 scores = np.ascontiguousarray(
-                    self._rule.score(bid, self._durations, cfg.forward), dtype=np.float64
+                    self._rule.score(bid, st.duration, cfg.forward), dtype=np.float64
                 )
             elif status == k.NEED_KEYS:  # one key per seat of every game, on steps with a tie
                 keys = self._rng.random((n, B))
             elif status == k.NEED_PRICES:
-                d_w = self._durations[np.arange(B), np.maximum(winner, 0)]
+                d_w = st.duration[np.arange(B), np.maximum(winner, 0)]
                 alone = float(self._params[k.ALONE_PRICE])
                 critical = np.ascontiguousarray(
-                    critical_payment(self._rule, self._runner_up, d_w, cfg.forward, alone, None),
+                    critical_payment(self._rule, st.runner_up, d_w, cfg.forward, alone, None),
                     dtype=np.float64,
                 )
             else:
@@ -276,7 +271,7 @@ class AuctionGame:
         st = self._state
         fields = self._original.step(st, a, None if active is self._all else active, self._rng)
         self._obs = np.empty((self._n_games, self._config.n_bidders, N_FEATURES), dtype=np.float32)
-        k.observe(st.seats, st.games, st.free, st.values, self._params, self._scale, self._obs)
+        k.observe(st.seats, st.games, st.free, st.values, self._params, self._obs)
         return StepResult(obs=self._obs, values=st.values, **fields)
 
     # ------------------------------------------------------------------ validation
@@ -324,7 +319,7 @@ class AuctionGame:
         if self._original is not None:
             self._original.reset(st)
         self._obs = np.empty((self._n_games, self._config.n_bidders, N_FEATURES), dtype=np.float32)
-        k.observe(st.seats, st.games, st.free, st.values, self._params, self._scale, self._obs)
+        k.observe(st.seats, st.games, st.free, st.values, self._params, self._obs)
 
     def _draw_values(self) -> np.ndarray:
         """Private values of the next decision, one per seat of every game (drawn seat-major)."""

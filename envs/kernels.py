@@ -22,16 +22,19 @@ import numba
 import numpy as np
 
 from sb3_draco.envs.mechanisms import PRICE_FLOOR
+from sb3_draco.envs.observation import N_FEATURES
 from sb3_draco.envs.state import (
     BACKOFF_END,
     BIDS,
     CLOCK,
+    DURATION,
     GAME_PAYOFF,
     LAST_DURATION,
     LAST_PRICE,
     OCCUPIED,
     PAID,
     RESERVE,
+    RUNNER_UP,
     SERVICE_END,
     SINCE,
     STEP_IN_GAME,
@@ -52,7 +55,9 @@ from sb3_draco.envs.state import (
 (HAS_RESERVE_PRICE, RESERVE_PRICE, ALONE_PRICE, FINITE_RESERVE, INITIAL_RESERVE) = range(9, 14)
 (COST_IDLE, COST_PARTICIPANT, COST_WIN, BACKOFF_COST, PENALTY, MAX_BACKOFF) = range(14, 20)
 (GAME_LENGTH, HORIZON, JAIN_EMPTY, FAIRNESS, OWN_COST) = range(20, 25)
-N_PARAMS = 25
+# Then the observation's feature scales and the seats' backoff thresholds.
+SCALE = 25
+THRESHOLDS = SCALE + N_FEATURES
 # Scoring rules (``params[RULE]``); CUSTOM_RULE: a Python rule, scored by the caller.
 PRICE_RULE, DURATION_PER_PRICE_RULE, CUSTOM_RULE = 0, 1, 2
 # Rows of the per-seat results: float64, then bool.
@@ -109,11 +114,12 @@ def _critical_price(second: float, duration: float, rule: float, forward: bool) 
 
 @_jit
 def paper_step(  # type: ignore[no-untyped-def]
-    actions, active, scores, keys, critical, next_values, thresholds, params, scale,
-    seats, games, free, values, durations, runner_up, out_f, out_b, out_g, game_end, winner, obs,
+    actions, active, scores, keys, critical, next_values, params,
+    seats, games, free, values, out_f, out_b, out_g, game_end, winner, obs,
 ) -> int:  # fmt: skip
     """One step of the active games (see the module docstring): DONE, or what the step needs first."""
     n_games, n = free.shape
+    durations, runner_up = seats[DURATION], games[RUNNER_UP]
     forward, rule = params[FORWARD] != 0.0, params[RULE]
     finite_reserve, has_reserve_price, r = (
         params[FINITE_RESERVE] != 0.0,
@@ -140,7 +146,7 @@ def paper_step(  # type: ignore[no-untyped-def]
                     price = seats[RESERVE, b, m]
                 if params[DURATION_ACTION]:
                     durations[b, m] = np.rint(_clip(actions[b, m, 2], 1.0, params[MAX_DURATION]))
-                submit = alpha >= thresholds[m]
+                submit = alpha >= params[THRESHOLDS + m]
                 backed_off = not submit
                 if backed_off:
                     price = np.nan
@@ -245,7 +251,7 @@ def paper_step(  # type: ignore[no-untyped-def]
             if backed_off:
                 u -= params[BACKOFF_COST]
                 # k = max(1, ceil(K (thr - alpha) / thr)) steps of backoff, this one included.
-                rate = params[MAX_BACKOFF] / max(thresholds[m], 1e-300)
+                rate = params[MAX_BACKOFF] / max(params[THRESHOLDS + m], 1e-300)
                 k_less_one = np.floor(_clip(actions[b, m, 0], 0.0, 1.0) * rate + (1.0 - params[MAX_BACKOFF]))
                 seats[BACKOFF_END, b, m] = s_next - k_less_one
             out_f[PAYMENT, b, m] = 0.0
@@ -314,24 +320,24 @@ def paper_step(  # type: ignore[no-untyped-def]
             if w >= 0:
                 games[LAST_PRICE, b], games[LAST_DURATION, b] = clearing, duration
 
-    observe(seats, games, out_b[FREE], next_values if params[TEXTBOOK] else values, params, scale, obs)
+    observe(seats, games, out_b[FREE], next_values if params[TEXTBOOK] else values, params, obs)
     return DONE
 
 
 @_jit
-def observe(seats, games, free, values, params, scale, obs) -> None:  # type: ignore[no-untyped-def]
+def observe(seats, games, free, values, params, obs) -> None:  # type: ignore[no-untyped-def]
     """§4: the normalised features of every seat into ``obs`` (float32 ``(B, n, F)``)."""
     n_games, n = free.shape
     finite_reserve, textbook = params[FINITE_RESERVE] != 0.0, params[TEXTBOOK] != 0.0
     for b in range(n_games):
         steps_left = params[HORIZON] - games[STEP_IN_GAME, b]
         for m in range(n):
-            obs[b, m, 0] = seats[RESERVE, b, m] * scale[0] if finite_reserve else 0.0
-            obs[b, m, 1] = values[b, m] * scale[1] if textbook else 0.0
-            obs[b, m, 2] = params[OWN_COST] * scale[2]
-            obs[b, m, 3] = scale[3]
+            obs[b, m, 0] = seats[RESERVE, b, m] * params[SCALE + 0] if finite_reserve else 0.0
+            obs[b, m, 1] = values[b, m] * params[SCALE + 1] if textbook else 0.0
+            obs[b, m, 2] = params[OWN_COST] * params[SCALE + 2]
+            obs[b, m, 3] = params[SCALE + 3]
             for f in range(4):
-                obs[b, m, 4 + f] = games[BIDS + f, b] * scale[4 + f]
-            obs[b, m, 8] = seats[SINCE, b, m] * scale[8]
+                obs[b, m, 4 + f] = games[BIDS + f, b] * params[SCALE + 4 + f]
+            obs[b, m, 8] = seats[SINCE, b, m] * params[SCALE + 8]
             obs[b, m, 9] = 0.0 if free[b, m] else 1.0
-            obs[b, m, 10] = steps_left * scale[10]
+            obs[b, m, 10] = steps_left * params[SCALE + 10]

@@ -18,10 +18,10 @@ from sb3_draco.envs.config import AuctionConfig
 __all__ = ["STEP_RESULT_FIELDS", "EngineState", "GameState", "StepResult"]
 
 # Rows of EngineState.seats and EngineState.games (the compiled step indexes them by these names).
-RESERVE, SINCE, GAME_PAYOFF, PAID, SERVICE_END, BACKOFF_END = range(6)
-N_SEAT_ROWS = 6
-CLOCK, STEP_IN_GAME, BIDS, OCCUPIED, LAST_PRICE, LAST_DURATION = range(6)
-N_GAME_ROWS = 6
+RESERVE, SINCE, GAME_PAYOFF, PAID, SERVICE_END, BACKOFF_END, DURATION = range(7)
+N_SEAT_ROWS = 7
+CLOCK, STEP_IN_GAME, BIDS, OCCUPIED, LAST_PRICE, LAST_DURATION, RUNNER_UP = range(7)
+N_GAME_ROWS = 7
 
 
 @dataclass
@@ -37,10 +37,12 @@ class EngineState:
     :param paid: payments of the current game (the Jain index's amounts)
     :param service_end: paper rules: the clock step at which the seat's service ends
     :param backoff_end: paper rules: the clock step at which the seat's backoff ends
+    :param duration: paper rules: the seat's clipped duration at the last step (the step's working row)
     :param clock: steps the game advanced since the last reset
     :param step_in_game: steps of the current game (``rules="original"``: the original's game counter)
     :param market: ``(4, B)`` market memory: bids at the last step, seats not free at the next decision, last
         clearing price per unit (kept until a new winner), last winner's duration
+    :param runner_up: paper rules: the runner-up's score at the last step (the step's working row)
     :param free: the seat decides at the next step (replaced by every step, never written in place)
     :param values: private values of the next decision (NaN in paper mode; replaced, never written in place)
     """
@@ -53,9 +55,11 @@ class EngineState:
     paid: np.ndarray
     service_end: np.ndarray
     backoff_end: np.ndarray
+    duration: np.ndarray
     clock: np.ndarray
     step_in_game: np.ndarray
     market: np.ndarray
+    runner_up: np.ndarray
     free: np.ndarray
     values: np.ndarray
 
@@ -81,9 +85,11 @@ class EngineState:
             paid=seats[PAID],
             service_end=seats[SERVICE_END],
             backoff_end=seats[BACKOFF_END],
+            duration=seats[DURATION],
             clock=games[CLOCK],
             step_in_game=games[STEP_IN_GAME],
-            market=games[BIDS:],
+            market=games[BIDS : LAST_DURATION + 1],
+            runner_up=games[RUNNER_UP],
             free=free,
             values=values,
         )
