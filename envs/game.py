@@ -241,30 +241,34 @@ class AuctionGame:
                 )
             else:
                 next_values = self._draw_values()
+        # The rows in the order of the kernels' row names (PAYOFF, REFILL, ...; FREE, PARTICIPATED, ...).
+        payoff, refill, price, payment, game_payoff, extrinsic = out_f
+        free, participated, won, backed_off, bankrupt, game_over = out_b
+        clearing_price, jain = out_g
         values = st.values
-        st.free = out_b[k.FREE]
+        st.free = free
         if cfg.textbook:
             st.values = next_values
         self._obs = obs
         return StepResult(
-            obs=obs,
-            payoff=out_f[k.PAYOFF],
-            refill=out_f[k.REFILL],
-            free=out_b[k.FREE],
-            participated=out_b[k.PARTICIPATED],
-            won=out_b[k.WON],
-            backed_off=out_b[k.BACKED_OFF],
-            price=out_f[k.PRICE],
-            payment=out_f[k.PAYMENT],
-            bankrupt=out_b[k.BANKRUPT],
-            game_over=out_b[k.GAME_OVER],
-            game_payoff=out_f[k.GAME_OVER_PAYOFF],
-            extrinsic=out_f[k.EXTRINSIC],
-            game_end=game_end,
-            jain=out_g[k.JAIN],
-            clearing_price=out_g[k.CLEARING_PRICE],
-            winner=winner,
-            values=values,
+            obs,
+            payoff,
+            refill,
+            free,
+            participated,
+            won,
+            backed_off,
+            price,
+            payment,
+            bankrupt,
+            game_over,
+            game_payoff,
+            extrinsic,
+            game_end,
+            jain,
+            clearing_price,
+            winner,
+            values,
         )
 
     def _step_original(self, a: np.ndarray, active: np.ndarray) -> StepResult:
