@@ -195,6 +195,41 @@ def test_non_finite_action_of_a_free_seat(value: float, column: int) -> None:
     assert ("alpha", "price", "duration")[column] in msg
 
 
+@pytest.mark.parametrize(
+    "make", [AuctionConfig.paper_fp, AuctionConfig.textbook_sp, AuctionConfig.original_fp], ids=str
+)
+def test_a_failed_step_leaves_the_games_untouched(make: object) -> None:
+    """A rejected step changes nothing: state, observation, clock, random stream; the next step is the step
+    that would have come without the failed one."""
+    cfg = make()  # type: ignore[operator]
+    n = cfg.n_bidders
+    rng = np.random.default_rng(0)
+
+    def actions() -> np.ndarray:
+        a = np.empty((3, n, 3))
+        a[..., 0], a[..., 1], a[..., 2] = rng.random((3, n)), 0.1 + rng.random((3, n)), 2.0
+        return a
+
+    plays = [actions() for _ in range(8)]
+    clean, failing = AuctionGame(cfg, n_games=3, seed=5), AuctionGame(cfg, n_games=3, seed=5)
+    for t, a in enumerate(plays):
+        if t in (2, 5):
+            free = np.argwhere(failing.state.free[:2])[0]  # a free seat of an active game
+            bad = a.copy()
+            bad[free[0], free[1], 1] = np.nan
+            before = {f: np.array(getattr(failing.state, f)) for f in ("reserve", "free", "values", "clock")}
+            obs, rng_state = failing.observe(), failing.rng.bit_generator.state
+            with pytest.raises(ValueError, match="must be finite"):
+                failing.step(bad, active=np.array([True, True, t == 2]))
+            for f, x in before.items():
+                np.testing.assert_array_equal(getattr(failing.state, f), x)
+            np.testing.assert_array_equal(failing.observe(), obs)
+            assert failing.rng.bit_generator.state == rng_state
+        r_clean, r_failing = clean.step(a), failing.step(a)
+        np.testing.assert_array_equal(r_clean.payoff, r_failing.payoff)
+        np.testing.assert_array_equal(r_clean.obs, r_failing.obs)
+
+
 def test_non_finite_action_of_a_seat_that_is_not_free_is_ignored() -> None:
     g = AuctionGame(AuctionConfig(n_bidders=2))
     g.step(np.array([[[1.0, 2.0, 3.0], [0.0, 9.0, 1.0]]]))  # seat 0 wins (occupied), seat 1 backs off
