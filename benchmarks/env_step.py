@@ -282,7 +282,9 @@ def view_runs(steps: int) -> list[tuple[str, str, float, Callable[[], None]]]:
         runs.append((f'AuctionVecEnv.step, sync="{sync}", 1,024 games', "ns / game-decision", 1024.0, vec))
     lock = LockstepGame(cfg, n_games=1024, seed=0)
     lock.reset()
-    lock_acts = [np.random.default_rng(i).random((1024, cfg.n_bidders, lock.action_map.size)) for i in range(8)]
+    lock_acts = [
+        np.random.default_rng(i).random((1024, cfg.n_bidders, lock.action_map.size)) for i in range(8)
+    ]
 
     def lockstep() -> None:
         for i in range(max(1, steps // 100)):

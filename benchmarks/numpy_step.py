@@ -83,12 +83,15 @@ class NumpyStep:
         else:
             pay = clearing * d
             term = (bid - clearing) * d if cfg.forward else pay
+        # Costs: carrying for every seat, joining and entry for participants; the winner is booked its term on
+        # top of a participant's costs, less the joining cost it does not pay (the engine's order of operations).
         idle = -cfg.carrying_cost
-        participant = idle - cfg.joining_cost - cfg.entry_cost
-        winner_payoff = (term - cfg.carrying_cost - cfg.entry_cost)[:, None]
-        payoff = (
-            np.where(won, winner_payoff, np.where(submit, participant, idle)) - backoff * cfg.backoff_cost
+        participation = -(cfg.carrying_cost + cfg.joining_cost + cfg.entry_cost) - idle
+        win_costs = (cfg.carrying_cost + cfg.entry_cost) - (
+            cfg.carrying_cost + cfg.joining_cost + cfg.entry_cost
         )
+        payoff = submit * participation + idle - backoff * cfg.backoff_cost
+        payoff += won * (term - win_costs)[:, None]
         payment = won * pay[:, None]
         self.paid += payment
         s_next = self.clock + 1.0
