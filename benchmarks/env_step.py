@@ -252,9 +252,12 @@ def first_call() -> list[tuple[str, float, float]]:
     return out
 
 
-def view_runs(steps: int) -> list[tuple[str, str, float, Callable[[], None]]]:
-    """(name, unit, decisions per timed unit, run) of every view: ``steps`` view steps per run."""
-    from sb3_draco.envs import AuctionParallelEnv, AuctionVecEnv, BidderEnv, LockstepGame
+def view_runs(steps: int, reference: Any = None) -> list[tuple[str, str, float, Callable[[], None]]]:
+    """(name, unit, decisions per timed unit, run) of every view: ``steps`` view steps per run; with
+    ``reference``, ``AuctionVecEnv`` also on that engine (built in its place by the seat runner)."""
+    import sb3_draco.envs.bidder_env as bidder_env
+    from sb3_draco.envs import AuctionParallelEnv, AuctionVecEnv, BidderEnv
+    from sb3_draco.envs.lockstep import LockstepGame
 
     cfg = AuctionConfig.paper_fp()
     runs: list[tuple[str, str, float, Callable[[], None]]] = []
@@ -270,8 +273,11 @@ def view_runs(steps: int) -> list[tuple[str, str, float, Callable[[], None]]]:
                 env.reset()
 
     runs.append(("BidderEnv.step, paper FP, scripted opponents, 1 game", "us / decision", 1.0, bidder))
-    for sync in ("decision", "step"):
+    engines = [("", AuctionGame)] + ([(", reference engine", reference)] if reference is not None else [])
+    for (label, engine), sync in [(e, sync) for e in engines for sync in ("decision", "step")]:
+        bidder_env.AuctionGame = engine  # type: ignore[attr-defined]
         venv = AuctionVecEnv(config=cfg, n_games=1024, sync=sync, seed=0)
+        bidder_env.AuctionGame = AuctionGame  # type: ignore[attr-defined]
         venv.reset()
         acts = [np.random.default_rng(i).random((1024, venv.action_space.shape[0])) for i in range(8)]
 
@@ -279,7 +285,9 @@ def view_runs(steps: int) -> list[tuple[str, str, float, Callable[[], None]]]:
             for i in range(max(1, steps // 100)):
                 venv.step(acts[i % 8])
 
-        runs.append((f'AuctionVecEnv.step, sync="{sync}", 1,024 games', "ns / game-decision", 1024.0, vec))
+        runs.append(
+            (f'AuctionVecEnv.step, sync="{sync}", 1,024 games{label}', "ns / game-decision", 1024.0, vec)
+        )
     lock = LockstepGame(cfg, n_games=1024, seed=0)
     lock.reset()
     lock_acts = [
@@ -396,8 +404,8 @@ def main(argv: list[str] | None = None) -> int:
     print("| view | unit | best | median |")
     print("|---|---|---:|---:|")
     steps = steps_for(1)
-    views = view_runs(steps)
-    for (name, unit, per, _), fig in zip(views, [measure(run, 1, args.repeats) for *_, run in views]):
+    views = view_runs(steps, reference)
+    for (name, unit, per, _), fig in zip(views, measure_many([run for *_, run in views], 1, args.repeats)):
         units = (steps if "1,024" not in name else max(1, steps // 100)) * per
         scale = 1e6 if unit.startswith("us") else 1e9
         print(f"| {name} | {unit} | {fig.best / units * scale:.3g} | {fig.median / units * scale:.3g} |")
