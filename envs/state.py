@@ -95,9 +95,12 @@ class EngineState:
         )
 
 
-@dataclass(frozen=True)
+@dataclass
 class StepResult:
     """Outcome of one joint step (all arrays ``(n_games, n_bidders)`` unless noted; see docs/architecture.md).
+
+    A plain dataclass: every step builds one (a frozen one costs a third of a one-game step to build); the engine
+    never writes its arrays or rebinds its fields.
 
     :param obs: float32 ``(B, n, F)`` observations after the step
     :param payoff: immediate payoff booked this step
