@@ -30,11 +30,16 @@ __all__ = ["ACTION_COLUMNS", "STEP_RESULT_FIELDS", "AuctionGame", "GameState", "
 
 ACTION_COLUMNS: tuple[str, ...] = ("alpha", "price", "duration")
 
-_BUILT_IN_RULES = {"price": k.PRICE_RULE, "duration_per_price": k.DURATION_PER_PRICE_RULE}
+# The compiled rules, by their (score, critical price) functions: a rule registered under another name that
+# reuses them is compiled too, a rule that replaced "price" is not.
+_COMPILED_RULES = {
+    (SCORING_RULES[name].score, SCORING_RULES[name].critical_price): code
+    for name, code in (("price", k.PRICE_RULE), ("duration_per_price", k.DURATION_PER_PRICE_RULE))
+}
 _NONE, _NO_PRICES = np.zeros((0, 0)), np.zeros(0)  # what the step has not asked for
 
 
-def rule_params(config: AuctionConfig) -> np.ndarray:
+def _rule_params(config: AuctionConfig) -> np.ndarray:
     """The configuration as the compiled step reads it: the ``kernels`` entries, the feature scales, the seats'
     backoff thresholds.
 
@@ -43,31 +48,27 @@ def rule_params(config: AuctionConfig) -> np.ndarray:
     cfg = config
     p = np.zeros(k.SCALE)
     rule = resolve_scoring(cfg.scoring, cfg.forward, cfg.mode, cfg.duration_rule)
-    builtin = rule is SCORING_RULES.get(rule.name) and rule.name in _BUILT_IN_RULES
-    p[k.FORWARD], p[k.SECOND_PRICE], p[k.TEXTBOOK] = (
-        cfg.forward,
-        cfg.mechanism == "second_price",
-        cfg.textbook,
-    )
+    p[k.FORWARD], p[k.TEXTBOOK] = cfg.forward, cfg.textbook
+    p[k.SECOND_PRICE] = cfg.mechanism == "second_price"
     p[k.DURATION_ACTION] = cfg.duration_rule == "action" and cfg.rules == "paper"
-    p[k.RULE] = _BUILT_IN_RULES[rule.name] if builtin else k.CUSTOM_RULE
+    p[k.RULE] = _COMPILED_RULES.get((rule.score, rule.critical_price), k.CUSTOM_RULE)
     p[k.MIN_PRICE], p[k.MAX_PRICE] = cfg.min_price, cfg.max_price
     p[k.MAX_DURATION], p[k.FIXED_DURATION] = cfg.max_duration, cfg.fixed_duration
     p[k.HAS_RESERVE_PRICE] = cfg.reserve_price is not None
     p[k.RESERVE_PRICE] = np.nan if cfg.reserve_price is None else cfg.reserve_price
-    alone = cfg.reserve_price if cfg.reserve_price is not None else (0.0 if cfg.forward else cfg.max_price)
-    p[k.ALONE_PRICE] = alone
+    p[k.ALONE_PRICE] = (
+        cfg.reserve_price if cfg.reserve_price is not None else (0.0 if cfg.forward else cfg.max_price)
+    )
     p[k.FINITE_RESERVE], p[k.INITIAL_RESERVE] = not cfg.unlimited_reserve, cfg.initial_reserve
     # A participant's costs as (participant - idle) + idle, an idle seat's as 0 * that + idle: the same floats
     # (signed zeros included) as the per-seat formula u = submitted * (participant - idle) + idle.
     idle = -cfg.carrying_cost
-    delta = -(cfg.carrying_cost + cfg.joining_cost + cfg.entry_cost) - idle
+    delta = -(cfg.carrying_cost + cfg.joining_cost + cfg.entry_cost) - idle  # the joining and entry costs
     p[k.COST_IDLE], p[k.COST_PARTICIPANT] = 0.0 * delta + idle, 1.0 * delta + idle
     # The winner's payoff term is booked on top of a participant's costs: the entry and carrying costs it pays
     # anyway, minus the joining cost it does not.
-    p[k.COST_WIN] = (cfg.carrying_cost + cfg.entry_cost) - (
-        cfg.carrying_cost + cfg.joining_cost + cfg.entry_cost
-    )
+    participant = cfg.carrying_cost + cfg.joining_cost + cfg.entry_cost
+    p[k.COST_WIN] = (cfg.carrying_cost + cfg.entry_cost) - participant
     p[k.BACKOFF_COST], p[k.PENALTY] = cfg.backoff_cost, cfg.bankruptcy_penalty
     p[k.MAX_BACKOFF], p[k.GAME_LENGTH] = cfg.max_backoff_duration, cfg.game_length
     p[k.HORIZON] = cfg.game_length + 1 if cfg.rules == "original" else cfg.game_length
@@ -105,7 +106,7 @@ class AuctionGame:
         self._rule: ScoringRule = resolve_scoring(
             config.scoring, config.forward, config.mode, config.duration_rule
         )
-        self._params: np.ndarray = rule_params(config)
+        self._params: np.ndarray = _rule_params(config)
         self._n_read: int = (
             3 if self._params[k.DURATION_ACTION] else 2
         )  # action columns read from a free seat

@@ -93,6 +93,16 @@ def _clip(x: float, lo: float, hi: float) -> float:
 
 
 @_jit
+def _eligible(price: float, has_reserve_price: bool, reserve_price: float, forward: bool) -> bool:
+    """§1.4: a submitted bid (its price is not NaN) on the right side of the reserve price."""
+    if price != price:
+        return False
+    if not has_reserve_price:
+        return True
+    return price >= reserve_price if forward else price <= reserve_price
+
+
+@_jit
 def _score(price: float, duration: float, rule: float, forward: bool) -> float:
     """§3 for the built-in rules: higher wins."""
     if rule == PRICE_RULE:
@@ -121,13 +131,8 @@ def paper_step(  # type: ignore[no-untyped-def]
     n_games, n = free.shape
     durations, runner_up = seats[DURATION], games[RUNNER_UP]
     forward, rule = params[FORWARD] != 0.0, params[RULE]
-    finite_reserve, has_reserve_price, r = (
-        params[FINITE_RESERVE] != 0.0,
-        params[HAS_RESERVE_PRICE] != 0.0,
-        0.0,
-    )
-    if has_reserve_price:
-        r = params[RESERVE_PRICE]
+    finite_reserve = params[FINITE_RESERVE] != 0.0
+    has_reserve_price, r = params[HAS_RESERVE_PRICE] != 0.0, params[RESERVE_PRICE]
 
     # 1-4. Free seats decide; clipped actions; submit (the price is kept) or back off; eligibility and score.
     best = np.full(n_games, -np.inf)
@@ -153,8 +158,7 @@ def paper_step(  # type: ignore[no-untyped-def]
             out_b[PARTICIPATED, b, m] = submit
             out_b[BACKED_OFF, b, m] = backed_off
             out_f[PRICE, b, m] = price
-            eligible = submit and (not has_reserve_price or (price >= r if forward else price <= r))
-            if not eligible:
+            if not _eligible(price, has_reserve_price, r, forward):
                 continue
             if rule == CUSTOM_RULE:
                 if scores.size == 0:
@@ -183,7 +187,7 @@ def paper_step(  # type: ignore[no-untyped-def]
         top_key = 0.0
         for m in range(n):
             price = out_f[PRICE, b, m]
-            if price != price or (has_reserve_price and not (price >= r if forward else price <= r)):
+            if not _eligible(price, has_reserve_price, r, forward):
                 continue
             s = scores[b, m] if rule == CUSTOM_RULE else _score(price, durations[b, m], rule, forward)
             key = keys[m, b] + 1.0 if n_best[b] > 1 else 1.0
@@ -229,10 +233,8 @@ def paper_step(  # type: ignore[no-untyped-def]
                     clearing = critical[b]
                 else:
                     clearing = _critical_price(runner_up[b], duration, rule, forward)
-                if has_reserve_price:
-                    clearing = (
-                        (clearing if clearing >= r else r) if forward else (clearing if clearing <= r else r)
-                    )
+                if has_reserve_price and not (clearing >= r if forward else clearing <= r):
+                    clearing = r  # forward: at least the reserve price; reverse: at most
             # 7. The winner's payoff term, booked on top of a participant's costs.
             if params[TEXTBOOK]:
                 payment = clearing

@@ -129,3 +129,41 @@ def test_one_game_ties_and_no_bids() -> None:
     r = g.step(_actions([[0.0, 0.0, 0.0]], [[1.0, 1.0, 1.0]]))  # everybody backs off
     assert r.winner.tolist() == [-1] and math.isnan(r.clearing_price[0]) and np.isnan(r.price).all()
     assert not r.won.any() and r.payment.tolist() == [[0.0, 0.0, 0.0]]
+
+
+@pytest.mark.parametrize("mechanism", ["first_price", "second_price"])
+def test_a_python_scoring_rule_plays_the_game_of_the_compiled_rule_it_copies(mechanism: str) -> None:
+    """The slower path of a Python rule (scored outside the compiled step, critical prices too) gives the numbers
+    of the compiled rule with the same formulas, ties and their random keys included."""
+    from sb3_draco.envs.mechanisms import SCORING_RULES, register_scoring_rule
+
+    register_scoring_rule(
+        "test_copy_of_price",
+        lambda p, d, forward: p if forward else -p,
+        lambda s, d, forward: s if forward else -s,
+        overwrite=True,
+    )
+    try:
+        configs = [
+            AuctionConfig(
+                n_bidders=4,
+                mechanism=mechanism,
+                direction="forward",
+                reserve_price=2.0,
+                game_length=17,
+                scoring=rule,
+            )
+            for rule in ("price", "test_copy_of_price")
+        ]
+        compiled, python = (AuctionGame(cfg, n_games=5, seed=1) for cfg in configs)
+        rng = np.random.default_rng(2)
+        for t in range(80):
+            a = np.empty((5, 4, 3))
+            a[..., 0], a[..., 1], a[..., 2] = rng.random((5, 4)), np.round(rng.random((5, 4)) * 8.0), 2.0
+            mask = rng.random(5) < 0.8 if t % 3 else None
+            r1, r2 = compiled.step(a, active=mask), python.step(a, active=mask)
+            for name in STEP_RESULT_FIELDS:
+                np.testing.assert_array_equal(getattr(r1, name), getattr(r2, name), err_msg=f"{t} {name}")
+        assert compiled.rng.bit_generator.state == python.rng.bit_generator.state
+    finally:
+        SCORING_RULES.pop("test_copy_of_price", None)
