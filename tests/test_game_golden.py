@@ -116,8 +116,8 @@ CONFIGS: dict[str, Callable[[], AuctionConfig]] = {
 
 MASK_MODES = ("all", "masked")
 
-# A user scoring rule with NaN scores (that game has no winner) and scores equal to the engine's sentinel (-max
-# float), registered only while a trajectory runs: the rare exact winner-selection path.
+# A user scoring rule with NaN scores (that game has no winner) and scores of -max float (the lowest finite
+# score still wins), registered only while a trajectory runs: the Python scoring path.
 ODD_RULE = "golden_odd_scores"
 _LOWEST = -float(np.finfo(np.float64).max)
 
