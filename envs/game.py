@@ -113,6 +113,13 @@ class AuctionGame:
         self._all: np.ndarray = np.ones(self._n_games, dtype=bool)
         self._snapshot: GameState | None = None
         self._obs: np.ndarray = np.empty(0, dtype=np.float32)
+        # An inactive game's result rows: payoff, refill and payment 0; price, game payoff, extrinsic signal,
+        # clearing price and Jain index NaN; flags False.
+        shape = (self._n_games, config.n_bidders)
+        self._idle_f: np.ndarray = np.zeros((6, *shape))
+        self._idle_f[[k.PRICE, k.GAME_OVER_PAYOFF, k.EXTRINSIC]] = np.nan
+        self._idle_b: np.ndarray = np.zeros((6, *shape), dtype=bool)
+        self._idle_g: np.ndarray = np.full((2, self._n_games), np.nan)
         self._original: Any = None
         if config.rules == "original":
             from sb3_draco.envs.original_rules import OriginalRules
@@ -200,9 +207,11 @@ class AuctionGame:
     def _step_paper(self, a: np.ndarray, active: np.ndarray) -> StepResult:
         cfg, st = self._config, self._state
         B, n = self._n_games, cfg.n_bidders
-        out_f, out_b = np.empty((6, B, n)), np.empty((6, B, n), dtype=bool)
-        out_g, game_end = np.empty((2, B)), np.empty(B, dtype=bool)
-        winner, obs = np.empty(B, dtype=np.int64), np.empty((B, n, N_FEATURES), dtype=np.float32)
+        # The results start as "nothing happened" (an inactive game's rows, its observation unchanged); the step
+        # writes the rows of the active games.
+        out_f, out_b, out_g = self._idle_f.copy(), self._idle_b.copy(), self._idle_g.copy()
+        out_b[k.FREE] = st.free
+        game_end, winner, obs = np.zeros(B, dtype=bool), np.full(B, -1, dtype=np.int64), self._obs.copy()
         scores = keys = next_values = _NONE
         critical = _NO_PRICES
         state = (st.seats, st.games, st.free, st.values)
@@ -276,7 +285,7 @@ class AuctionGame:
         st = self._state
         fields = self._original.step(st, a, None if active is self._all else active, self._rng)
         self._obs = np.empty((self._n_games, self._config.n_bidders, N_FEATURES), dtype=np.float32)
-        k.observe(st.seats, st.games, st.free, st.values, self._params, self._obs)
+        k.observe(st.seats, st.games, st.free, st.values, self._params, self._all, self._obs)
         return StepResult(obs=self._obs, values=st.values, **fields)
 
     # ------------------------------------------------------------------ validation
@@ -324,7 +333,7 @@ class AuctionGame:
         if self._original is not None:
             self._original.reset(st)
         self._obs = np.empty((self._n_games, self._config.n_bidders, N_FEATURES), dtype=np.float32)
-        k.observe(st.seats, st.games, st.free, st.values, self._params, self._obs)
+        k.observe(st.seats, st.games, st.free, st.values, self._params, self._all, self._obs)
 
     def _draw_values(self) -> np.ndarray:
         """Private values of the next decision, one per seat of every game (drawn seat-major)."""

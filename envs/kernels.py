@@ -3,8 +3,8 @@
 :func:`paper_step` plays one step of every active game, top to bottom in the order of the rules: free seats
 decide, actions are clipped, seats submit or back off, eligibility, scores, the winner (uniform tie-break), the
 payment, payoffs and costs, occupancy, reserves and bankruptcy, the game end and its signal, and the observation.
-It reads and writes the rows of :class:`~sb3_draco.envs.state.EngineState` and fills the result arrays that the
-caller allocated.
+It reads and writes the rows of :class:`~sb3_draco.envs.state.EngineState` and writes the active games' rows of
+the result arrays, which the caller passes filled with "nothing happened" (and the previous observation).
 
 The step asks for what it does not compute itself and returns before it changes anything: :data:`NEED_SCORES`
 (a custom Python scoring rule: the caller scores the clipped bids), :data:`NEED_KEYS` (a game has a tie: one
@@ -203,17 +203,10 @@ def paper_step(  # type: ignore[no-untyped-def]
         return NEED_VALUES
 
     for b in range(n_games):
-        if not active[b]:  # §8: nothing happens; the result rows say so
-            for m in range(n):
-                out_f[PAYOFF, b, m] = out_f[REFILL, b, m] = out_f[PAYMENT, b, m] = 0.0
-                out_f[PRICE, b, m] = out_f[GAME_OVER_PAYOFF, b, m] = out_f[EXTRINSIC, b, m] = np.nan
-                out_b[FREE, b, m] = free[b, m]
-                out_b[PARTICIPATED, b, m] = out_b[WON, b, m] = out_b[BACKED_OFF, b, m] = False
-                out_b[BANKRUPT, b, m] = out_b[GAME_OVER, b, m] = False
-                if params[TEXTBOOK]:
+        if not active[b]:  # §8: nothing happens (the caller's result rows say so), its values stay in force
+            if params[TEXTBOOK]:
+                for m in range(n):
                     next_values[b, m] = values[b, m]
-            out_g[CLEARING_PRICE, b] = out_g[JAIN, b] = np.nan
-            game_end[b] = False
             continue
         w = winner[b]
         s_next = games[CLOCK, b] + 1.0  # release steps are in the game's own clock
@@ -322,16 +315,18 @@ def paper_step(  # type: ignore[no-untyped-def]
             if w >= 0:
                 games[LAST_PRICE, b], games[LAST_DURATION, b] = clearing, duration
 
-    observe(seats, games, out_b[FREE], next_values if params[TEXTBOOK] else values, params, obs)
+    observe(seats, games, out_b[FREE], next_values if params[TEXTBOOK] else values, params, active, obs)
     return DONE
 
 
 @_jit
-def observe(seats, games, free, values, params, obs) -> None:  # type: ignore[no-untyped-def]
-    """§4: the normalised features of every seat into ``obs`` (float32 ``(B, n, F)``)."""
+def observe(seats, games, free, values, params, active, obs) -> None:  # type: ignore[no-untyped-def]
+    """§4: the normalised features of every seat of the active games into ``obs`` (float32 ``(B, n, F)``)."""
     n_games, n = free.shape
     finite_reserve, textbook = params[FINITE_RESERVE] != 0.0, params[TEXTBOOK] != 0.0
     for b in range(n_games):
+        if not active[b]:
+            continue
         steps_left = params[HORIZON] - games[STEP_IN_GAME, b]
         for m in range(n):
             obs[b, m, 0] = seats[RESERVE, b, m] * params[SCALE + 0] if finite_reserve else 0.0
