@@ -5,6 +5,9 @@ Measured side by side in one run, alternating, for each ``--n-games``:
 * ``hetero``: the paper's heterogeneous population ``fp-hetero-payoff`` (2 SHT, 2 CUR, 2 DRA DRACO2 learners,
   one per seat), default hyperparameters;
 * ``hetero-paper``: the same with ``preset="paper"`` (one update per 64 steps instead of 8);
+* ``hetero-small-cnn``: the defaults with a smaller CNN-highway history extractor (widths 1, 2, 4 with 8
+  filters each, 64 features: 4 k parameters instead of 79 k), which kept the single-seat payoff
+  (``docs/draco2.md``, "Training throughput");
 * ``hetero-1-thread``: the defaults with torch restricted to one intra-op thread (the learners take turns, so
   with one thread the second core idles; the default gives the learner that holds the turn every core);
 * ``all-A2C``: the same game with six stock SB3 A2C learners.
@@ -29,20 +32,21 @@ from pathlib import Path
 from sb3_draco.population import get_scenario, homogeneous_population
 from sb3_draco.population.runner import PopulationRunner, available_cores
 
-KINDS = ("hetero", "hetero-paper", "hetero-1-thread", "all-a2c")
+KINDS = ("hetero", "hetero-paper", "hetero-small-cnn", "hetero-1-thread", "all-a2c")
+#: The smaller extractor of ``hetero-small-cnn``.
+SMALL_CNN = {"features_extractor_kwargs": {"filter_widths": (1, 2, 4), "n_filters": 8, "features_dim": 64}}
 
 
 def measure(kind: str, n_games: int, steps: int, seed: int) -> float:
     """Game-steps per second of one population run (no TensorBoard, no progress bar)."""
     base = get_scenario("fp-hetero-payoff", n_games=n_games)
     spec = homogeneous_population(base, "a2c") if kind == "all-a2c" else base
-    if kind == "hetero-paper":
-        spec = spec.replace(
-            learners=tuple(
-                dataclasses.replace(ls, hyperparams={**ls.hyperparams, "preset": "paper"})
-                for ls in spec.learners
-            )
+    extra = {"hetero-paper": {"preset": "paper"}, "hetero-small-cnn": {"policy_kwargs": SMALL_CNN}}.get(kind)
+    if extra is not None:
+        learners = tuple(
+            dataclasses.replace(ls, hyperparams={**ls.hyperparams, **extra}) for ls in spec.learners
         )
+        spec = spec.replace(learners=learners)
     threads = 1 if kind == "hetero-1-thread" else None
     with tempfile.TemporaryDirectory() as tmp:
         runner = PopulationRunner(

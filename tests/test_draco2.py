@@ -211,7 +211,7 @@ def test_logged_keys(tmp_path: Any) -> None:
     """The train/ keys reach the logger outputs (CSV here; TensorBoard uses the same records)."""
     model = DRACO2("MlpPolicy", vec_env(1), variant="dra", **tiny_kwargs("MlpPolicy"))
     model.set_logger(configure(str(tmp_path), ["csv"]))
-    model.learn(4 * 16)
+    model.learn(4 * 16, log_interval=1)
     with open(tmp_path / "progress.csv") as handle:
         header = set(handle.readline().strip().split(","))
     for key in (
@@ -228,8 +228,21 @@ def test_logged_keys(tmp_path: Any) -> None:
         "l_diag_0",
         "l_diag_1",
         "correlation",
+        "grad_norm_actor",
+        "grad_norm_critic",
+        "grad_norm_curiosity",
     ):
         assert f"train/{key}" in header, key
+
+
+def test_verbose_logs_once_per_log_interval(tmp_path: Any) -> None:
+    """As SB3's A2C: the default log_interval of 100 rollouts writes nothing in 4 rollouts, 2 writes twice."""
+    for log_interval, rows in ((100, 0), (2, 2)):
+        model = DRACO2("MlpPolicy", vec_env(1), variant="sht", **tiny_kwargs("MlpPolicy"))
+        model.set_logger(configure(str(tmp_path / str(log_interval)), ["csv"]))
+        model.learn(4 * 16) if log_interval == 100 else model.learn(4 * 16, log_interval=log_interval)
+        text = (tmp_path / str(log_interval) / "progress.csv").read_text().strip().splitlines()
+        assert max(len(text) - 1, 0) == rows
 
 
 @pytest.mark.filterwarnings("ignore:rich is experimental")

@@ -36,8 +36,16 @@ from sb3_draco.common.fsp import FSP_CORRECTIONS, FSPMixer, FSPModule, correct_a
 from sb3_draco.common.nan_guard import check_finite, check_finite_losses, check_vec_step
 from sb3_draco.common.sequence_buffer import ActionEncoder
 from sb3_draco.draco2.buffers import DracoRolloutBuffer
+from sb3_draco.draco2.checks import (
+    apply_preset,
+    check_budget,
+    check_net_arch,
+    check_number,
+    validate_hyperparameters,
+)
+from sb3_draco.draco2.credit import CreditReplay, credit_window_ends, credit_windows
+from sb3_draco.draco2.losses import RunningScale, clipped_surrogate_loss
 from sb3_draco.draco2.policies import DracoPolicy, MlpPolicy
-from sb3_draco.draco2.presets import preset_settings
 from sb3_draco.draco2.saving import check_saved_model
 
 __all__ = [
@@ -55,224 +63,6 @@ SelfDRACO2 = TypeVar("SelfDRACO2", bound="DRACO2")
 VARIANTS = ("sht", "cur", "dra")
 #: ``extrinsic_weight=None`` resolves to these (see docs/draco2.md, "Extrinsic signal").
 DEFAULT_EXTRINSIC_WEIGHT = {"sht": 0.0, "cur": 1.0, "dra": 0.0}
-#: Bound on the log probability ratio of the clipped surrogate (``clip_range``): exp(20) is finite in float32.
-_MAX_LOG_RATIO = 20.0
-
-
-class RunningScale:
-    """
-    Cumulative root mean square of a stream of numbers: a unit for money-valued payoffs.
-
-    The RMS is used, not the std, because it is defined from the first sample on (a sparse signal may have
-    been seen only once) and it does not vanish when the payoff is constant. Below ``floor`` the scale is 1.
-
-    :param floor: smallest scale used
-    """
-
-    def __init__(self, floor: float = 1e-8) -> None:
-        self.floor = floor
-        self.mean_square = 0.0
-        self.count = 0
-
-    def update(self, values: np.ndarray) -> None:
-        """
-        :param values: finite values, any shape
-        """
-        flat = np.asarray(values, dtype=np.float64).reshape(-1)
-        if flat.size == 0:
-            return
-        total = self.count + flat.size
-        self.mean_square += (float(np.mean(flat**2)) - self.mean_square) * flat.size / total
-        self.count = total
-
-    @property
-    def scale(self) -> float:
-        """The current scale (1 before any data or when the RMS is below ``floor``)."""
-        rms = math.sqrt(self.mean_square)
-        return rms if rms > self.floor else 1.0
-
-
-class _CreditReplay(nn.Module):
-    """
-    Ring buffer of past windows that ended with an extrinsic signal: raw observations (re-featurised with the
-    current shared extractor when replayed), encoded actions, scaled payoffs, validity mask and the signal.
-    Kept as torch buffers so that ``model.save`` stores it through ``state_dict``.
-    """
-
-    observations: th.Tensor
-    actions: th.Tensor
-    payoffs: th.Tensor
-    mask: th.Tensor
-    extrinsic: th.Tensor
-    pos: th.Tensor
-    size: th.Tensor
-
-    def __init__(self, capacity: int, nu: int, obs_shape: tuple[int, ...], action_dim: int) -> None:
-        super().__init__()
-        self.capacity = capacity
-        self.register_buffer("observations", th.zeros((capacity, nu, *obs_shape)))
-        self.register_buffer("actions", th.zeros((capacity, nu, action_dim)))
-        self.register_buffer("payoffs", th.zeros((capacity, nu)))
-        self.register_buffer("mask", th.zeros((capacity, nu), dtype=th.bool))
-        self.register_buffer("extrinsic", th.zeros(capacity))
-        self.register_buffer("pos", th.zeros((), dtype=th.long))
-        self.register_buffer("size", th.zeros((), dtype=th.long))
-
-    def add(
-        self, obs: th.Tensor, actions: th.Tensor, payoffs: th.Tensor, mask: th.Tensor, extrinsic: th.Tensor
-    ) -> None:
-        n = obs.shape[0]
-        if self.capacity == 0 or n == 0:
-            return
-        idx = (int(self.pos) + th.arange(n)) % self.capacity
-        # With more new windows than slots the latest ones win, as sequential insertion would give.
-        keep = slice(max(0, n - self.capacity), n)
-        idx = idx[keep]
-        self.observations[idx] = obs[keep].to(self.observations)
-        self.actions[idx] = actions[keep].to(self.actions)
-        self.payoffs[idx] = payoffs[keep].to(self.payoffs)
-        self.mask[idx] = mask[keep].to(th.bool)
-        self.extrinsic[idx] = extrinsic[keep].to(self.extrinsic)
-        self.pos.fill_((int(self.pos) + n) % self.capacity)
-        self.size.fill_(min(int(self.size) + n, self.capacity))
-
-
-def credit_windows(
-    valid: np.ndarray, episode_ends: np.ndarray, n_steps: int, nu: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """
-    Index and validity of the credit-assignment window of each step of a rollout.
-
-    The timeline of each env is the last ``nu - 1`` steps of the previous rollout followed by the ``n_steps``
-    of this one, so step ``t`` of the rollout is timeline position ``nu - 1 + t`` and its window covers the
-    positions ``t ... t + nu - 1``. A position belongs to the window only if it holds a real step (``valid``)
-    of the *same episode* as the newest step: windows never reach across a game boundary.
-
-    :param valid: ``(n_envs, nu - 1 + n_steps)`` bool, the position holds a real step
-    :param episode_ends: ``(n_envs, nu - 1 + n_steps)``, 1 where the step at that position ended an episode
-    :param n_steps: steps of the rollout
-    :param nu: window length
-    :return: ``window`` ``(n_steps, nu)`` timeline positions and ``mask`` ``(n_envs, n_steps, nu)`` bool. The
-        newest position of every window is always valid.
-    """
-    ends = np.asarray(episode_ends, dtype=np.float64)
-    if ends.shape != valid.shape or ends.shape[1] != nu - 1 + n_steps:
-        raise ValueError(
-            f"valid and episode_ends must have shape (n_envs, nu - 1 + n_steps) = (*, {nu - 1 + n_steps}), "
-            f"got {valid.shape} and {ends.shape}"
-        )
-    episode = np.cumsum(ends, axis=1) - ends  # number of episode ends strictly before each position
-    window = np.arange(n_steps)[:, None] + np.arange(nu)[None, :]
-    newest = window[:, -1]
-    mask = valid[:, window] & (episode[:, window] == episode[:, newest][:, :, None])
-    return window, mask
-
-
-def credit_window_ends(episode_ends: np.ndarray, nu: int) -> tuple[np.ndarray, np.ndarray]:
-    """
-    Where the credit-assignment windows of a rollout end, and which window gives credit to each step.
-
-    Windows end at every episode end, at the last step of the rollout and every ``nu`` steps before it. Each
-    step belongs to the first window that ends at or after it, which lies in the same episode and at most
-    ``nu - 1`` steps later.
-
-    :param episode_ends: ``(n_steps, n_envs)``, non-zero where the step ended an episode
-    :param nu: window length (>= 1)
-    :return: ``is_end`` ``(n_steps, n_envs)`` bool (a window ends at this step) and ``owner``
-        ``(n_steps, n_envs)`` int (the step at which the window containing this step ends)
-    """
-    ends = np.asarray(episode_ends).astype(bool)
-    n_steps, n_envs = ends.shape
-    regular = ((n_steps - 1 - np.arange(n_steps)) % nu == 0)[:, None]
-    is_end = ends | regular
-    owner = np.empty((n_steps, n_envs), dtype=np.int64)
-    following = np.full(n_envs, n_steps - 1, dtype=np.int64)
-    for t in range(n_steps - 1, -1, -1):
-        following = np.where(is_end[t], t, following)
-        owner[t] = following
-    return is_end, owner
-
-
-def _apply_preset(name: str, given: dict[str, Any]) -> dict[str, Any]:
-    """``given`` (the constructor's values of the preset's arguments) with the preset's values wherever the
-    caller left the default; a preset's keyword dict (``curiosity_kwargs``) goes under the caller's."""
-    settings = preset_settings(name)
-    if set(settings) != set(given):
-        raise AssertionError(
-            f"preset {name!r} sets {sorted(settings)}, the constructor passes {sorted(given)}"
-        )
-    defaults = inspect.signature(DRACO2.__init__).parameters
-    out = {}
-    for key, value in given.items():
-        if isinstance(settings[key], dict):
-            out[key] = {**settings[key], **(value or {})}
-        else:
-            out[key] = settings[key] if value == defaults[key].default else value
-    return out
-
-
-def clipped_surrogate_loss(
-    log_prob: th.Tensor, old_log_prob: th.Tensor, advantages: th.Tensor, clip_range: float
-) -> tuple[th.Tensor, th.Tensor]:
-    """
-    PPO's clipped surrogate ``-mean(min(rho A, clip(rho, 1 - eps, 1 + eps) A))``, ``rho = pi / pi_old``.
-
-    A row whose ratio left the trust region in the direction its advantage favours gets no gradient.
-
-    :param log_prob: ``log pi(a|s)`` under the current policy (with gradient)
-    :param old_log_prob: ``log pi_old(a|s)``
-    :param advantages: the advantages
-    :param clip_range: ``eps`` in (0, 1]
-    :return: the loss and the log ratio (clamped to +-20)
-    """
-    # Clamped so that exp never overflows: rows where psi played have zero advantage (mask correction) but can
-    # lie far out in zeta's tails, and inf * 0 would be NaN. A clamped row is far outside the trust region.
-    log_ratio = th.clamp(log_prob - old_log_prob, -_MAX_LOG_RATIO, _MAX_LOG_RATIO)
-    ratio = th.exp(log_ratio)
-    clipped = th.clamp(ratio, 1.0 - clip_range, 1.0 + clip_range)
-    return -th.min(ratio * advantages, clipped * advantages).mean(), log_ratio
-
-
-def _check_number(
-    name: str, value: Any, low: float | None = None, high: float | None = None, low_open: bool = False
-) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} must be a number, got {value!r} of type {type(value).__name__}")
-    value = float(value)
-    lo = "-inf" if low is None else f"{low}"
-    hi = "inf" if high is None else f"{high}"
-    interval = f"{'(' if low_open else '['}{lo}, {hi}]"
-    if not math.isfinite(value) or (low is not None and (value < low or (low_open and value == low))):
-        raise ValueError(f"{name} must be in {interval}, got {value}")
-    if high is not None and value > high:
-        raise ValueError(f"{name} must be in {interval}, got {value}")
-    return value
-
-
-def _check_net_arch(net_arch: Any) -> None:
-    """``policy_kwargs["net_arch"]``: None, a list of layer sizes, or ``dict(pi=[...], vf=[...])``."""
-
-    def sizes_ok(value: Any) -> bool:
-        return isinstance(value, (list, tuple)) and all(
-            isinstance(n, (int, np.integer)) and not isinstance(n, bool) and n >= 1 for n in value
-        )
-
-    if net_arch is None or sizes_ok(net_arch):
-        return
-    if isinstance(net_arch, dict) and set(net_arch) <= {"pi", "vf"} and all(map(sizes_ok, net_arch.values())):
-        return
-    raise ValueError(
-        "policy_kwargs['net_arch'] must be a list of layer sizes (ints >= 1, e.g. [64, 64]) or a dict "
-        f"{{'pi': [...], 'vf': [...]}} of such lists, got {net_arch!r}"
-    )
-
-
-def _check_int(name: str, value: Any, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"{name} must be an int >= {low}, got {value!r} of type {type(value).__name__}")
-    if value < low:
-        raise ValueError(f"{name} must be an int >= {low}, got {value}")
-    return int(value)
 
 
 class DRACO2(OnPolicyAlgorithm):
@@ -423,13 +213,14 @@ class DRACO2(OnPolicyAlgorithm):
                 "eta_c": eta_c,
                 "curiosity_kwargs": curiosity_kwargs,
             }
-            chosen = _apply_preset(preset, given)
+            defaults = {k: v.default for k, v in inspect.signature(DRACO2.__init__).parameters.items()}
+            chosen = apply_preset(preset, given, defaults)
             n_steps, eta_schedule, eta_c = chosen["n_steps"], chosen["eta_schedule"], chosen["eta_c"]
             curiosity_kwargs = chosen["curiosity_kwargs"]
         self.preset = preset
         if not callable(learning_rate):
-            _check_number("learning_rate", learning_rate, low=0.0)
-        self._validate_hyperparameters(
+            check_number("learning_rate", learning_rate, low=0.0)
+        validate_hyperparameters(
             n_steps=n_steps,
             batch_size=batch_size,
             n_epochs=n_epochs,
@@ -497,7 +288,7 @@ class DRACO2(OnPolicyAlgorithm):
                 f"batch_size must be at most the rollout size n_steps * n_envs = {n_steps} * {self.n_envs} = "
                 f"{n_steps * self.n_envs}, got {batch_size}"
             )
-        _check_net_arch(self.policy_kwargs.get("net_arch"))
+        check_net_arch(self.policy_kwargs.get("net_arch"))
         self.variant = variant
         self.batch_size = batch_size
         self.n_epochs = n_epochs
@@ -541,35 +332,6 @@ class DRACO2(OnPolicyAlgorithm):
         if _init_setup_model:
             self._setup_model()
 
-    @staticmethod
-    def _validate_hyperparameters(**kw: Any) -> None:
-        _check_int("n_steps", kw["n_steps"], 1)
-        if kw["batch_size"] is not None:
-            _check_int("batch_size", kw["batch_size"], 1)
-        _check_int("n_epochs", kw["n_epochs"], 1)
-        _check_number("gae_lambda", kw["gae_lambda"], 0.0, 1.0)
-        _check_number("avg_reward_rate", kw["avg_reward_rate"], 0.0, 1.0, low_open=True)
-        _check_number("ent_coef", kw["ent_coef"], low=0.0)
-        _check_number("vf_coef", kw["vf_coef"], low=0.0)
-        _check_number("max_grad_norm", kw["max_grad_norm"], low=0.0, low_open=True)
-        if kw["clip_range"] is not None:
-            _check_number("clip_range", kw["clip_range"], 0.0, 1.0, low_open=True)
-        _check_number("xi", kw["xi"], 0.0, 1.0)
-        if kw["extrinsic_weight"] is not None:
-            _check_number("extrinsic_weight", kw["extrinsic_weight"], low=0.0)
-        _check_number("curiosity_coef", kw["curiosity_coef"], low=0.0)
-        _check_number("curiosity_learning_rate", kw["curiosity_learning_rate"], low=0.0)
-        _check_number("credit_learning_rate", kw["credit_learning_rate"], low=0.0)
-        _check_int("nu", kw["nu"], 1)
-        _check_int("credit_n_updates", kw["credit_n_updates"], 1)
-        _check_int("credit_batch_size", kw["credit_batch_size"], 1)
-        _check_int("credit_buffer_size", kw["credit_buffer_size"], 0)
-        _check_number("eta_c", kw["eta_c"], low=0.0, low_open=True)
-        _check_int("fsp_buffer_size", kw["fsp_buffer_size"], 1)
-        _check_int("fsp_batch_size", kw["fsp_batch_size"], 1)
-        _check_int("fsp_gradient_steps", kw["fsp_gradient_steps"], 1)
-        _check_number("fsp_learning_rate", kw["fsp_learning_rate"], low=0.0, low_open=True)
-
     # ------------------------------------------------------------------------------------------------------
     # Model
     # ------------------------------------------------------------------------------------------------------
@@ -603,7 +365,7 @@ class DRACO2(OnPolicyAlgorithm):
 
         self.credit_assigner: AttentionCreditAssigner | None = None
         self.credit_optimizer: th.optim.Optimizer | None = None
-        self.credit_replay: _CreditReplay | None = None
+        self.credit_replay: CreditReplay | None = None
         if self.variant == "dra":
             credit_kwargs = {"hidden_dim": 64, **self.credit_kwargs}
             self.credit_assigner = AttentionCreditAssigner(
@@ -612,7 +374,7 @@ class DRACO2(OnPolicyAlgorithm):
             self.credit_optimizer = th.optim.Adam(
                 self.credit_assigner.parameters(), lr=self.credit_learning_rate
             )
-            self.credit_replay = _CreditReplay(self.credit_buffer_size, self.nu, obs_shape, action_dim).to(
+            self.credit_replay = CreditReplay(self.credit_buffer_size, self.nu, obs_shape, action_dim).to(
                 self.device
             )
 
@@ -1359,13 +1121,7 @@ class DRACO2(OnPolicyAlgorithm):
         :param progress_bar: show a progress bar (tqdm + rich)
         :return: the trained model
         """
-        if (
-            isinstance(total_timesteps, bool)
-            or not isinstance(total_timesteps, (int, np.integer, float, np.floating))
-            or not math.isfinite(total_timesteps)
-            or total_timesteps < 1
-        ):
-            raise ValueError(f"total_timesteps must be a number >= 1 (env steps), got {total_timesteps!r}")
+        check_budget(total_timesteps)
         return super().learn(
             total_timesteps=total_timesteps,
             callback=callback,
