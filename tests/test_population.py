@@ -290,3 +290,54 @@ def test_resume_after_kill_9_repeats_no_row_and_loses_none(tmp_path: Path) -> No
     assert keys == [(r["slot"], r["game"], r["seat"]) for r in ref_rows], "missing metric rows after resume"
     before = [r for r in rows if int(r["step"]) <= checkpoint_step]
     assert before and before == [r for r in ref_rows if int(r["step"]) <= checkpoint_step]
+
+
+class FirstWeights(BaseCallback):
+    """Keeps a copy of the policy's parameters as the learner's learn() loop starts."""
+
+    def __init__(self) -> None:
+        super().__init__(0)
+        self.weights: th.Tensor | None = None
+
+    def _on_training_start(self) -> None:
+        self.weights = th.nn.utils.parameters_to_vector(self.model.policy.parameters()).detach().clone()
+
+    def _on_step(self) -> bool:
+        return True
+
+
+def test_every_learner_gets_its_own_seed(tmp_path: Path) -> None:
+    ppo = {"n_steps": 8, "batch_size": 16, "policy_kwargs": SMALL_NET}
+    spec = PopulationSpec(
+        config=AuctionConfig.paper_fp(game_length=10),
+        learners=(
+            LearnerSpec("a", "ppo", (0,), hyperparams=ppo),
+            LearnerSpec("b", "ppo", (1,), hyperparams=ppo),
+            LearnerSpec("c", "ppo", (2,), hyperparams=ppo),
+            LearnerSpec("bots", "scripted:random", (3, 4, 5)),
+        ),
+        n_games=2,
+        history=4,
+        name="seeds-test",
+    )
+    seen: dict[int, list[int]] = {}
+    for seed in (7, 8):
+        logs = {name: FirstWeights() for name in ("a", "b", "c")}
+        runner = PopulationRunner(
+            spec,
+            seed=seed,
+            steps=8,
+            out_dir=tmp_path / str(seed),
+            progress=False,
+            tensorboard=False,
+            callbacks={k: [v] for k, v in logs.items()},
+        )
+        runner.run()
+        seen[seed] = [int(runner.models[name].seed) for name in ("a", "b", "c")]
+        # Same algorithm, same hyperparameters: only the seed can tell their first weights apart.
+        first = [logs[name].weights for name in ("a", "b", "c")]
+        assert all(w is not None for w in first)
+        assert not th.equal(first[0], first[1]) and not th.equal(first[1], first[2])
+    for seeds in seen.values():
+        assert len(set(seeds)) == 3
+    assert set(seen[7]).isdisjoint(seen[8])

@@ -317,6 +317,22 @@ def test_evaluation_is_fixed_and_leaves_training_streams_alone(tmp_path: Path) -
     assert nan.n_games == 0 and nan.jain != nan.jain  # NaN: no game ended
 
 
+def test_evaluation_counts_every_game_once_though_clocks_drift() -> None:
+    from sb3_draco.envs import AuctionConfig, AuctionVecEnv
+    from sb3_draco.population.learners import build_learner
+
+    # Long services on short games: the seat skips the steps it is busy, so the views' games end at different
+    # view steps and fast games start their second game before the slow ones end their first.
+    config = AuctionConfig.paper_fp(game_length=20, max_duration=10)
+    opponents = build_opponents(parse_opponents(None, config))
+    env = AuctionVecEnv(config, n_games=16, seat=0, opponents=opponents, history=4, seed=5)
+    model = build_learner("ppo", env, {"n_steps": 16, "batch_size": 32}, seed=0)
+    for seed in (11, 12, 13):
+        result = evaluate(model, env, seed=seed)
+        assert result.n_games == env.num_envs
+        assert result.n_episodes >= env.num_envs
+
+
 def test_frozen_opponents(tmp_path: Path) -> None:
     from sb3_draco.envs import AuctionVecEnv
     from sb3_draco.population.learners import build_learner
