@@ -5,6 +5,7 @@ homogeneous populations and in one mixed population, same budget, same seeds). S
 from __future__ import annotations
 
 import json
+import os
 import platform
 import sys
 from collections.abc import Sequence
@@ -16,8 +17,17 @@ from sb3_draco.population.runner import PopulationRunner, SeedResult, check_torc
 from sb3_draco.population.scenarios import homogeneous_population, mixed_population
 from sb3_draco.population.schema import RUN_FILE, seed_dir_name
 from sb3_draco.population.spec import PopulationSpec, population_from_dict
+from sb3_draco.population.validation import check_population
 
-__all__ = ["compare_algorithms", "read_run", "train_population", "versions"]
+__all__ = [
+    "check_out_dir",
+    "check_steps",
+    "compare_algorithms",
+    "kept_progress",
+    "read_run",
+    "train_population",
+    "versions",
+]
 
 
 def versions() -> dict[str, str]:
@@ -68,6 +78,7 @@ def _prepare(out_dir: Path, resume: bool, record: dict[str, Any]) -> None:
                 "nothing was changed"
             )
         return
+    check_out_dir(out_dir)
     if out_dir.exists() and any(out_dir.iterdir()):
         raise ValueError(
             f"output folder {str(out_dir)!r} exists and is not empty: pass --resume to continue it, or choose "
@@ -77,6 +88,29 @@ def _prepare(out_dir: Path, resume: bool, record: dict[str, Any]) -> None:
     (out_dir / RUN_FILE).write_text(json.dumps(record, indent=2, default=str) + "\n", encoding="utf-8")
 
 
+def check_out_dir(out_dir: str | Path) -> None:
+    """
+    Raise a ``ValueError`` if ``out_dir`` cannot become a run folder: it is a file, it lies under a file, or its
+    nearest existing folder is not writable.
+
+    :param out_dir: the folder to be created (or an empty one)
+    """
+    path = Path(out_dir)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"--out {str(path)!r} is a file: give a folder (nothing was written)")
+    parent = path
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if parent.exists() and not parent.is_dir():
+        raise ValueError(
+            f"--out {str(path)!r} lies under the file {str(parent)!r}: give a folder (nothing was written)"
+        )
+    if parent.is_dir() and not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(
+            f"--out {str(path)!r}: the folder {str(parent)!r} is not writable (nothing was written)"
+        )
+
+
 def _check_seeds(seeds: Sequence[int]) -> list[int]:
     out = [int(s) for s in seeds]
     if not out or any(s < 0 for s in out) or len(set(out)) != len(out):
@@ -84,6 +118,59 @@ def _check_seeds(seeds: Sequence[int]) -> list[int]:
             f"seeds={list(seeds)!r} is invalid: must be a non-empty list of distinct integers >= 0"
         )
     return out
+
+
+def check_steps(steps: Any, spec: PopulationSpec) -> int:
+    """
+    Reject a budget that is not a positive integer or that ends no game (the report would have nothing to show).
+
+    :param steps: engine steps per seed
+    :param spec: the population (gives the game length)
+    :return: ``steps``
+    """
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+        raise ValueError(f"--steps {steps!r} is invalid: must be an integer >= 1")
+    length = spec.config.game_length
+    if steps < length:
+        raise ValueError(
+            f"--steps {steps} is shorter than one game (game_length={length}): no game would end and the "
+            f"report would be empty; use --steps >= {length} (e.g. {10 * length} for 10 games per parallel game)"
+        )
+    return steps
+
+
+def _seed_progress(seed_dir: Path) -> str:
+    if (seed_dir / "done.json").is_file():
+        return "done"
+    for name in ("checkpoint", "checkpoint.old"):
+        meta = seed_dir / name / "meta.json"
+        if meta.is_file():
+            try:
+                return f"checkpoint at step {int(json.loads(meta.read_text(encoding='utf-8'))['step'])}"
+            except (ValueError, KeyError, TypeError, OSError):
+                continue
+    return "no checkpoint (restarts from step 0)" if seed_dir.is_dir() else "not started"
+
+
+def kept_progress(run_dir: str | Path) -> str:
+    """
+    What an interrupted run folder keeps, seed by seed (``"seed 0 done, seed 1 checkpoint at step 600"``).
+
+    :param run_dir: a ``train`` or ``compare`` folder
+    """
+    root = Path(run_dir)
+    try:
+        data = read_run(root)
+    except ValueError:
+        return "nothing (no run.json was written)"
+    if data["kind"] == "compare":
+        parts = []
+        for name in data.get("populations", []):
+            sub = root / name
+            inner = kept_progress(sub) if (sub / RUN_FILE).is_file() else "not started"
+            parts.append(f"{name}: {inner}")
+        return "; ".join(parts)
+    return ", ".join(f"seed {s} {_seed_progress(root / seed_dir_name(s))}" for s in data.get("seeds", []))
 
 
 def train_population(
@@ -134,6 +221,10 @@ def train_population(
                 f"--resume {str(out)!r}: that folder holds population {read_run(out).get('scenario')!r}, not "
                 f"{spec.name!r} (or with other settings); nothing was changed"
             )
+    check_steps(steps, spec)
+    check_population(spec)
+    # The runner checks the rest (checkpoint interval, scripted and frozen players) and writes nothing.
+    PopulationRunner(spec, seed=seeds[0], steps=steps, out_dir=out, checkpoint_every=checkpoint_every)
     _prepare(out, resume, record)
     results = []
     for seed in seeds:
@@ -201,9 +292,15 @@ def compare_algorithms(
     out = Path(out_dir)
     seeds = _check_seeds(seeds)
     check_torch_threads(torch_threads)
+    check_steps(steps, base)
+    for spec in pops.values():
+        check_population(spec)
     record = {
         "kind": "compare",
         "scenario": base.name,
+        "n_games": base.n_games,
+        "history": base.history,
+        "rules": base.config.rules,
         "algos": algos,
         "populations": list(pops),
         "seeds": seeds,

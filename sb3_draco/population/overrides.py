@@ -68,4 +68,13 @@ def apply_hyperparams_file(spec: PopulationSpec, path: str | Path) -> Population
     :param spec: the population
     :param path: the YAML file
     """
-    return apply_hyperparams(spec, load_hyperparams(path))
+    from sb3_draco.population.validation import check_hyperparam_values
+
+    tuned = load_hyperparams(path)
+    new = apply_hyperparams(spec, tuned)
+    targets = [a.name for a, b in zip(spec.learners, new.learners) if a.hyperparams != b.hyperparams]
+    where = f"hyperparams file {str(path)!r}: learner(s) {targets} ({tuned.algo})"
+    for ls in new.learners:
+        if ls.name in targets:
+            check_hyperparam_values(ls.algo, ls.hyperparams, where)
+    return new

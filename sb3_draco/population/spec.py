@@ -215,6 +215,12 @@ def _config_from(value: Any, overrides: Any, where: str) -> AuctionConfig:
         raise ValueError(
             f"{where}: config_overrides must be a mapping of AuctionConfig fields, got {overrides!r}"
         )
+    unknown = sorted(set(overrides) - set(AuctionConfig.field_names()))
+    if unknown:
+        raise ValueError(
+            f"{where}: config_overrides has unknown AuctionConfig field(s) {unknown}; allowed: "
+            f"{', '.join(AuctionConfig.field_names())}"
+        )
     if value is None:
         value = "paper_fp"
     if isinstance(value, str):
@@ -312,4 +318,7 @@ def load_population(path: str | Path) -> PopulationSpec:
         data = yaml.safe_load(path.read_text(encoding="utf-8"))
     except yaml.YAMLError as exc:
         raise ValueError(f"population file {str(path)!r} is not valid YAML: {exc}") from None
-    return population_from_dict(data, name=path.stem)
+    try:
+        return population_from_dict(data, name=path.stem)
+    except ValueError as exc:
+        raise ValueError(f"population file {str(path)!r}: {exc}") from None
