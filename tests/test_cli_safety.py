@@ -178,3 +178,68 @@ def test_ctrl_c_exits_130_with_what_was_kept_and_the_resume_command(tmp_path: Pa
     assert len(lines) == 1 and "Traceback" not in err, err
     assert "seed 0 checkpoint at step" in lines[0] and "seed 1 not started" in lines[0]
     assert lines[0].endswith(f"continue with: sb3-draco train --resume {out}")
+
+
+def test_tune_out_and_export_are_checked_before_the_study_starts(tmp_path: Path) -> None:
+    blocker = tmp_path / "file.txt"
+    blocker.write_text("x", encoding="utf-8")
+    tune = ["tune", "--scenario", "fp-hetero-payoff", "--steps", "64", "--n-trials", "1", "--n-games", "2"]
+    assert_one_line_error(cli(*tune, "--out", str(blocker)), "is a file")
+    out = tmp_path / "study"
+    assert_one_line_error(
+        cli(*tune, "--out", str(out), "--export", str(blocker / "best.yaml")), "lies under the file"
+    )
+    assert_one_line_error(cli(*tune, "--out", str(out), "--export", str(tmp_path)), "is a folder")
+    assert not out.exists()
+
+
+def test_compare_resume_alone_and_ctrl_c_of_tune(tmp_path: Path) -> None:
+    out = tmp_path / "cmp"
+    args = ["--algos", "ppo", "--steps", "150", "--seeds", "1", "--n-games", "2", "--history", "4"]
+    assert cli("compare", *args, "--out", str(out), "--quiet", "--no-tensorboard").returncode == 0
+    (out / "all-ppo" / "seed_0" / "done.json").unlink()
+    assert_one_line_error(
+        cli("compare", "--resume", str(out), "--algos", "ppo,a2c"), "conflicts with the run's algos"
+    )
+    proc = cli("compare", "--resume", str(out), "--quiet", "--no-tensorboard")
+    assert proc.returncode == 0, proc.stderr
+    assert (out / "all-ppo" / "seed_0" / "done.json").is_file()
+
+    study = tmp_path / "study"
+    tune = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sb3_draco.cli",
+            "tune",
+            "--scenario",
+            "fp-hetero-payoff",
+            "--steps",
+            "20000",
+            "--n-trials",
+            "5",
+            "--n-games",
+            "2",
+            "--out",
+            str(study),
+            "--no-plots",
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    deadline = time.monotonic() + 300
+    while not (study / "tune.db").is_file():
+        assert tune.poll() is None and time.monotonic() < deadline
+        time.sleep(0.1)
+    time.sleep(2.0)
+    tune.send_signal(signal.SIGINT)
+    _, err = tune.communicate(timeout=120)
+    assert tune.returncode == 130
+    last = err.strip().splitlines()[-1]
+    assert (
+        "Traceback" not in err
+        and "interrupted" in last
+        and "same command: sb3-draco tune " in last
+        and "--scenario fp-hetero-payoff" in last
+    )

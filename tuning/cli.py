@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -131,6 +133,25 @@ def _error(message: str) -> int:
     return 2
 
 
+def _not_interrupt(record: logging.LogRecord) -> bool:
+    return not (record.exc_info and record.exc_info[0] is KeyboardInterrupt)
+
+
+def _check_writable(target: Path, flag: str, folder: bool) -> None:
+    """Raise a ``ValueError`` unless ``target`` (a folder, or a file when not ``folder``) can be written."""
+    if target.exists() and target.is_dir() != folder:
+        raise ValueError(
+            f"{flag} {str(target)!r} is a {'file' if folder else 'folder'}: give a {'folder' if folder else 'file name'}"
+        )
+    parent = target if folder else target.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ValueError(f"{flag} {str(target)!r} lies under the file {str(parent)!r}")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(f"{flag} {str(target)!r}: the folder {str(parent)!r} is not writable")
+
+
 def run_tune(args: argparse.Namespace) -> int:
     """
     Run one worker of the study described by the parsed arguments of :func:`add_tune_parser`.
@@ -143,13 +164,22 @@ def run_tune(args: argparse.Namespace) -> int:
         import optuna  # noqa: F401
     except ImportError:
         return _error("Optuna is not installed: pip install 'sb3-draco[tune]'")
+    shown: dict[str, str] = {}
     try:
-        return _run(args)
-    except (ValueError, FileNotFoundError) as exc:
+        return _run(args, shown)
+    except KeyboardInterrupt:
+        where = shown.get("storage", "its storage")
+        print(
+            f"sb3-draco tune: interrupted: the study keeps every finished trial in {where}; continue it with the "
+            f"same command: {command_line(args)}",
+            file=sys.stderr,
+        )
+        return 130
+    except (ValueError, OSError) as exc:
         return _error(str(exc))
 
 
-def _run(args: argparse.Namespace) -> int:
+def _run(args: argparse.Namespace, shown: dict[str, str]) -> int:
     import optuna
     import torch as th
 
@@ -162,6 +192,8 @@ def _run(args: argparse.Namespace) -> int:
     from sb3_draco.tuning.study import make_pruner, make_sampler, open_study, run_worker, sampler_seed
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)  # one line per trial comes from run_worker
+    # Ctrl-C inside a trial is the user's, not a failure: Optuna would log it with a traceback.
+    logging.getLogger("optuna.study._optimize").addFilter(_not_interrupt)
     config = scenario_config(args.scenario, args.rules)
     settings = TuneSettings(
         scenario=args.scenario,
@@ -180,6 +212,9 @@ def _run(args: argparse.Namespace) -> int:
     space = load_space(args.space, settings.algo) if args.space else default_space(settings.algo)
     study_name = args.study or f"{args.scenario}-{settings.algo}-{args.objective}"
     out = Path(args.out or f"runs/tune-{study_name}")
+    _check_writable(out, "--out", folder=True)
+    if args.export:
+        _check_writable(Path(args.export), "--export", folder=False)
     url = args.storage or default_storage_url(out)
     storage = make_storage(
         url,
@@ -198,7 +233,7 @@ def _run(args: argparse.Namespace) -> int:
     def say(msg: str) -> None:
         print(f"[tune {study_name} w{args.worker_index}] {msg}", file=sys.stderr, flush=True)
 
-    display = url if args.storage is None else _display(url)
+    display = shown["storage"] = url if args.storage is None else _display(url)
     say(f"storage {display}, budget {args.n_trials} trials, {len(space.searched)} searched parameters")
     if n_obj > 1 and args.pruner != "none":
         say("multi-objective study: Optuna cannot prune it, the pruner is off")
