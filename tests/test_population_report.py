@@ -268,9 +268,16 @@ def test_aggregate_and_difference() -> None:
     paired = difference({0: 3.0, 1: 5.0, 2: 4.0}, {0: 1.0, 1: 2.0, 2: 2.0})
     assert paired.paired and paired.n == 3 and paired.mean == pytest.approx(7.0 / 3.0)
     assert paired.ci == pytest.approx(bootstrap_ci(np.array([2.0, 3.0, 2.0]), stat="mean"))
-    unpaired = difference({0: 3.0, 1: 5.0, 2: 4.0}, {10: 1.0, 11: 2.0})
-    assert not unpaired.paired and unpaired.n == 2 and unpaired.mean == pytest.approx(4.0 - 1.5)
+    unpaired = difference({0: 3.0, 1: 5.0, 2: 4.0}, {10: 1.0, 11: 2.0, 12: 1.5})
+    assert not unpaired.paired and unpaired.n == 3 and unpaired.mean == pytest.approx(4.0 - 1.5)
     assert 1.0 <= unpaired.ci[0] <= unpaired.mean <= unpaired.ci[1] <= 4.0
+    # From one or two values a bootstrap CI would only be their range: none is given.
+    two = difference({0: 3.0, 1: 5.0, 2: 4.0}, {10: 1.0, 11: 2.0})
+    assert two.n == 2 and two.mean == pytest.approx(2.5) and all(np.isnan(two.ci))
+    assert (
+        all(np.isnan(aggregate({0: 1.0, 1: 2.0}).ci))
+        and not np.isnan(aggregate({0: 1.0, 1: 2.0, 2: 3.0}).ci).any()
+    )
     assert difference({}, {0: 1.0}).n == 0
 
 
@@ -321,7 +328,7 @@ def test_write_report_train(tmp_path: Path) -> None:
     with (folder / "summary.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     assert tuple(rows[0]) == SUMMARY_COLUMNS
-    assert len(rows) == 4 * len(METRICS)  # SHT, CUR, DRA, all
+    assert len(rows) == 4 * len(METRICS) + 5  # SHT, CUR, DRA, all; the reference row's performance figures
     dra = next(r for r in rows if r["label"] == "DRA" and r["metric"] == "game_payoff")
     assert float(dra["iqm"]) == pytest.approx(iqm(values)) and dra["n_seeds"] == "3"
     assert float(dra["ci_low"]) == pytest.approx(low) and float(dra["ci_high"]) == pytest.approx(high)
@@ -514,7 +521,7 @@ def test_claims_inconclusive_with_fewer_than_three_seeds(tmp_path: Path) -> None
     v = verdicts(results)
     assert v["C1a"] == v["C1b"] == v["C2"] == v["C3a"] == v["C3b"] == "inconclusive"
     assert f"at least {MIN_SEEDS} needed" in results[0].parts[0].reason
-    assert results[0].parts[0].difference is not None and results[0].parts[0].difference.ci[0] > 0
+    assert results[0].parts[0].difference is not None and np.isnan(results[0].parts[0].difference.ci).all()
     assert results[0].parts[0].a is not None and results[0].parts[0].a.flagged == (1,)
     assert "- C1a: A = {0: 39.50, 1*: 39.60}" in write_claims_markdown(results)
 

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from sb3_draco.envs.config import AuctionConfig
+from sb3_draco.population.reference import SCRIPTED_FIELD
 
 __all__ = [
     "DEFAULT_OPPONENTS",
@@ -37,14 +38,9 @@ __all__ = [
     "parse_opponents",
 ]
 
-#: The default evaluation field, cycled over the opponent seats (5 seats in the paper's 6-bidder games).
-DEFAULT_OPPONENTS: tuple[str, ...] = (
-    "random",
-    "random",
-    "linear_shading:k=0.5",
-    "linear_shading:k=0.8",
-    "truthful",
-)
+#: The default evaluation field, cycled over the opponent seats (5 seats in the paper's 6-bidder games); the
+#: reports' reference row plays the same field on every seat.
+DEFAULT_OPPONENTS: tuple[str, ...] = SCRIPTED_FIELD
 
 
 def _parse_entry(entry: str, where: str) -> str:

@@ -18,6 +18,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from sb3_draco.population.results import (
+    MIN_CI_SEEDS,
     Aggregate,
     CompareData,
     Curve,
@@ -196,8 +197,12 @@ def _points(ax: Axes, x: np.ndarray, aggs: Sequence[Aggregate], label: str, colo
     ok = np.isfinite(y)
     if not ok.any():
         return
-    yerr = np.vstack([np.maximum(y - lo, 0.0), np.maximum(hi - y, 0.0)])[:, ok]
+    # No bar where a CI needs more seeds (NaN ends): the seeds' own values are drawn instead.
+    yerr = np.nan_to_num(np.vstack([np.maximum(y - lo, 0.0), np.maximum(hi - y, 0.0)])[:, ok], nan=0.0)
     ax.errorbar(x[ok], y[ok], yerr=yerr, fmt=marker, color=color, capsize=4, label=label, linestyle="none")
+    for xi, a in zip(x, aggs):
+        if 0 < a.n_seeds < MIN_CI_SEEDS:
+            ax.scatter([xi] * a.n_seeds, list(a.values.values()), s=12, color=color, alpha=0.5, marker=marker)
 
 
 def plot_signals(payoff_run: RunData, fairness_run: RunData, path: str | Path) -> Path:

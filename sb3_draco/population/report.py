@@ -22,12 +22,15 @@ from sb3_draco.population.plots import (
     plot_signals,
     signal_groups,
 )
+from sb3_draco.population.reference import field_description, reference_per_seed
 from sb3_draco.population.results import (
     FINAL_FRACTION,
     METRICS,
+    MIN_CI_SEEDS,
     Aggregate,
     CompareData,
     RunData,
+    aggregate,
     difference,
     final_figures,
     final_per_seed,
@@ -85,22 +88,64 @@ _PLOT_CAPTIONS = {
 _num = format_number
 
 
+def _seed_values(values: Mapping[int, float]) -> str:
+    return ", ".join(f"{_num(v)} (seed {s})" for s, v in values.items())
+
+
 def _cell(a: Aggregate, n_expected: int) -> str:
     if not a.n_seeds:
         return "n/a"
+    if a.n_seeds < MIN_CI_SEEDS:
+        return _seed_values(a.values)
     text = f"{_num(a.iqm)} [{_num(a.ci[0])}, {_num(a.ci[1])}]"
     if a.n_seeds != n_expected:
         text += f" (n={a.n_seeds})"
     return text
 
 
+#: Row name of the scripted field's figures in the same games.
+REFERENCE_ROW = "reference: scripted field"
+
+
 def _table(rows: Mapping[str, Mapping[str, Aggregate]], metrics: Sequence[str], n_seeds: int) -> list[str]:
     head = "| type | " + " | ".join(_TITLES.get(m, m) for m in metrics) + " |"
     out = [head, "|---" * (len(metrics) + 1) + "|"]
     for group, figs in rows.items():
-        name = "all agents" if group == "all" else group
-        out.append(f"| {name} | " + " | ".join(_cell(figs[m], n_seeds) for m in metrics) + " |")
+        name = "all agents" if group == "all" else f"*{group}*" if group == REFERENCE_ROW else group
+        out.append(
+            f"| {name} | "
+            + " | ".join(_cell(figs[m], n_seeds) if m in figs else "n/a" for m in metrics)
+            + " |"
+        )
     return out
+
+
+_REFERENCE_CACHE: dict[str, dict[str, Aggregate]] = {}
+
+
+def _reference(run: RunData) -> dict[str, Aggregate]:
+    """The scripted field's final figures in ``run``'s games (cached: the populations of a comparison share them)."""
+    import json
+
+    key = json.dumps(
+        {k: run.meta.get(k) for k in ("population", "steps")} | {"seeds": list(run.seeds)},
+        sort_keys=True,
+        default=str,
+    )
+    if key not in _REFERENCE_CACHE:
+        per = reference_per_seed(run.meta, run.seeds, _MAIN)
+        _REFERENCE_CACHE[key] = {m: aggregate(v) for m, v in per.items()}
+    return _REFERENCE_CACHE[key]
+
+
+def _reference_note(run: RunData) -> str:
+    pop = _mapping(run.meta.get("population"))
+    n = _mapping(pop.get("config")).get("n_bidders", "?")
+    field = field_description(int(n)) if isinstance(n, int) else "see sb3_draco.population.reference"
+    return (
+        f"*{REFERENCE_ROW}*: every seat played by scripted bidders ({field}) in the same games (game, parallel "
+        "games, steps and engine seed of each seed), reduced the same way: read a payoff against it."
+    )
 
 
 def _summary_rows(population: str, table: Mapping[str, Mapping[str, Aggregate]]) -> list[dict[str, Any]]:
@@ -135,16 +180,26 @@ def _run_table(run: RunData) -> dict[str, dict[str, Aggregate]]:
     table = final_figures(run, METRICS)
     if len(run.labels) > 1:
         table.update(final_figures(run, METRICS, by="all"))
+    reference = _reference(run)
+    if reference:
+        table[REFERENCE_ROW] = reference
     return table
 
 
-def _final_note() -> str:
+def _final_note(n_seeds: int | None = None) -> str:
+    few = (
+        f" **With {n_seeds} seed(s) the cells list each seed's value: a confidence interval needs at least "
+        f"{MIN_CI_SEEDS} seeds** (from fewer, a bootstrap CI is only the range of the values)."
+        if n_seeds is not None and n_seeds < MIN_CI_SEEDS
+        else ""
+    )
     return (
         f"Final figures: per seed, the mean over the last {round(FINAL_FRACTION * 100)} % of its games (by the step "
         "at which they ended) of the type's bidders; over seeds, the interquartile mean (IQM) with the 95 % "
-        "percentile-bootstrap confidence interval of the IQM in brackets (rliable-style). `(n=k)`: only k seeds "
-        "have a value; n/a: no value (e.g. no curiosity module). The Jain index and the welfare are figures of "
-        "a whole game, the same for every bidder of the game."
+        "percentile-bootstrap confidence interval of the IQM in brackets (rliable-style), or each seed's value "
+        f"when fewer than {MIN_CI_SEEDS} seeds have one. `(n=k)`: only k seeds have a value; n/a: no value (e.g. "
+        "no curiosity module). The Jain index and the welfare are figures of a whole game, the same for every "
+        "bidder of the game." + few
     )
 
 
@@ -232,9 +287,12 @@ def _train_report(
     table = _run_table(run)
     plots = plot_run(run, run.path / PLOT_DIR)
     n = len(run.seeds)
-    lines = [f"# {title}", "", *_describe(run), "", "## Final figures", "", _final_note(), ""]
+    lines = [f"# {title}", "", *_describe(run), "", "## Final figures", "", _final_note(n), ""]
+    behaviour = {g: figs for g, figs in table.items() if g != REFERENCE_ROW}
     lines += ["Performance:", "", *_table(table, _MAIN, n), ""]
-    lines += ["Behaviour and learning:", "", *_table(table, _BEHAVIOUR, n), ""]
+    if REFERENCE_ROW in table:
+        lines += [_reference_note(run), ""]
+    lines += ["Behaviour and learning:", "", *_table(behaviour, _BEHAVIOUR, n), ""]
     lines += ["Final payoff per game, per seed:", "", *_per_seed_payoff(run), "", "## Plots", ""]
     for name, path in plots.items():
         lines += [f"![{_PLOT_CAPTIONS.get(name, name)}]({PLOT_DIR}/{path.name})", ""]
@@ -302,8 +360,17 @@ def _write_compare_report(compare: CompareData) -> Path:
     ]
     if unfinished:
         lines.append(f"- **unfinished seeds** (included): {'; '.join(unfinished)}")
-    lines += ["", "## Homogeneous vs mixed population", "", _final_note(), ""]
+    fewest = min(len(r.seeds) for r in compare.populations.values())
+    lines += ["", "## Homogeneous vs mixed population", "", _final_note(fewest), ""]
     lines += _homo_vs_mixed_table(compare, roles)
+    first = next(iter(compare.populations.values()))
+    reference = _reference(first)
+    if reference:
+        lines += [
+            "",
+            f"*{REFERENCE_ROW}*, payoff per game: {_cell(reference['game_payoff'], len(first.seeds))}. ",
+        ]
+        lines[-1] += _reference_note(first)
     lines += ["", f"![Homogeneous vs mixed]({PLOT_DIR}/{plot.name})", "", "## Populations", "", *sections]
     _write_summary(root / SUMMARY_FILE, rows)
     path = root / REPORT_FILE
@@ -331,7 +398,11 @@ def _homo_vs_mixed_table(compare: CompareData, roles: Mapping[str, str]) -> list
             cells.append(_cell(m, len(compare.populations[p].seeds)))
             cells.append(_diff_cell(m, h) if h is not None else "n/a")
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
-    lines += ["", "Differences: mean [95 % bootstrap CI], paired by seed when the seeds match."]
+    lines += [
+        "",
+        f"Differences: mean [95 % bootstrap CI], paired by seed when the seeds match (the CI needs {MIN_CI_SEEDS} "
+        "seeds or more).",
+    ]
     return lines
 
 
@@ -340,6 +411,9 @@ def _diff_cell(a: Aggregate, b: Aggregate) -> str:
     if not d.n:
         return "n/a"
     kind = "paired" if d.paired else "unpaired"
+    if d.n < MIN_CI_SEEDS:
+        per = f"; per seed {_seed_values({s: a.values[s] - b.values[s] for s in d.seeds})}" if d.seeds else ""
+        return f"{_num(d.mean)} ({kind}, n={d.n}{per}; no CI under {MIN_CI_SEEDS} seeds)"
     return f"{_num(d.mean)} [{_num(d.ci[0])}, {_num(d.ci[1])}] ({kind}, n={d.n})"
 
 
@@ -391,7 +465,7 @@ def compare_signals(payoff_run: str | Path, fairness_run: str | Path, out_dir: s
             )
     lines += [
         "",
-        _final_note(),
+        _final_note(min(len(pay.seeds), len(fair.seeds))),
         "Difference: fairness - payoff signal, mean [95 % bootstrap CI], paired by seed when the seeds match.",
         "",
         "| type | metric | payoff signal | fairness signal | fairness - payoff |",

@@ -34,6 +34,7 @@ __all__ = [
     "FINAL_FRACTION",
     "GAMES_FILE",
     "METRICS",
+    "MIN_CI_SEEDS",
     "RUN_KINDS",
     "TRAIN_FILE",
     "Aggregate",
@@ -52,11 +53,15 @@ __all__ = [
     "load_compare",
     "load_run",
     "population_roles",
+    "read_games_table",
     "read_meta",
 ]
 
 #: Share of each seed's games, at the end of training, that the final figures average over.
 FINAL_FRACTION = 0.2
+#: Fewest seeds for a confidence interval: from one or two values a percentile bootstrap only returns their
+#: range, so below this the tables show every seed's value and the CIs are NaN.
+MIN_CI_SEEDS = 3
 #: Metrics of the final-figure tables (columns of ``games.csv``).
 METRICS: tuple[str, ...] = (
     "game_payoff",
@@ -255,6 +260,16 @@ def _check_seed_column(path: Path, table: dict[str, np.ndarray], lines: Sequence
             f"{path}, line {lines[i]}: column 'seed' is {int(table['seed'][i])}, but the file is in the folder "
             f"of seed {seed} ({seed_dir_name(seed)})"
         )
+
+
+def read_games_table(path: str | Path, seed: int) -> dict[str, np.ndarray]:
+    """
+    One seed's ``games.csv`` as columns (strict: any malformed row raises ``ValueError``).
+
+    :param path: the file
+    :param seed: the seed its ``seed`` column must hold
+    """
+    return _read_games(Path(path), seed, None)
 
 
 def _read_games(path: Path, seed: int, warnings: list[str] | None) -> dict[str, np.ndarray]:
@@ -614,7 +629,7 @@ class Aggregate:
 
     :param values: the per-seed values (finite only), by seed
     :param iqm: interquartile mean over seeds (NaN without values)
-    :param ci: 95 % percentile-bootstrap CI of the IQM
+    :param ci: 95 % percentile-bootstrap CI of the IQM (NaN with fewer than :data:`MIN_CI_SEEDS` seeds)
     :param mean: plain mean over seeds
     :param flagged: seeds among ``values`` that did not finish
     """
@@ -656,10 +671,13 @@ def aggregate(
     # Same numbers, much faster: the IQM of fewer than 4 values is their mean (stats.iqm), and every resample
     # of constant values has the same IQM and mean.
     stat = "mean" if x.size < 4 or bool(np.all(x == x[0])) else "iqm"
+    nan = float("nan")
     return Aggregate(
         values=kept,
         iqm=iqm(x),
-        ci=bootstrap_ci(x, stat=stat, level=level, n_boot=n_boot, seed=seed),
+        ci=bootstrap_ci(x, stat=stat, level=level, n_boot=n_boot, seed=seed)
+        if x.size >= MIN_CI_SEEDS
+        else (nan, nan),
         mean=float(x.mean()),
         flagged=tuple(s for s in kept if s in flagged),
     )
@@ -689,7 +707,7 @@ class Difference:
     ``a - b`` over seeds.
 
     :param mean: mean of the paired differences (paired) or difference of the means (unpaired)
-    :param ci: percentile-bootstrap CI of ``mean``
+    :param ci: percentile-bootstrap CI of ``mean`` (NaN with fewer than :data:`MIN_CI_SEEDS` values a side)
     :param n: number of pairs (paired) or the smaller sample size (unpaired)
     :param paired: whether the seeds were paired
     :param seeds: the paired seeds (empty when unpaired)
@@ -735,7 +753,9 @@ def difference(
         d = np.array([fa[s] - fb[s] for s in common])
         return Difference(
             mean=float(d.mean()),
-            ci=bootstrap_ci(d, stat="mean", level=level, n_boot=n_boot, seed=seed),
+            ci=bootstrap_ci(d, stat="mean", level=level, n_boot=n_boot, seed=seed)
+            if d.size >= MIN_CI_SEEDS
+            else (nan, nan),
             n=len(common),
             paired=True,
             seeds=common,
@@ -745,6 +765,10 @@ def difference(
     if not 0.0 < level < 1.0:
         raise ValueError(f"difference: level={level} is invalid: must be in (0, 1)")
     xa, xb = np.array(list(fa.values())), np.array(list(fb.values()))
+    if min(xa.size, xb.size) < MIN_CI_SEEDS:
+        return Difference(
+            mean=float(xa.mean() - xb.mean()), ci=(nan, nan), n=min(xa.size, xb.size), paired=False
+        )
     rng = np.random.default_rng(seed)
     boot = xa[rng.integers(0, xa.size, size=(n_boot, xa.size))].mean(axis=1) - xb[
         rng.integers(0, xb.size, size=(n_boot, xb.size))
@@ -775,7 +799,7 @@ class Curve:
 
     :param step: bin centres (engine steps)
     :param mean: mean over seeds
-    :param low: lower end of the 95 % bootstrap CI over seeds
+    :param low: lower end of the 95 % bootstrap CI over seeds (NaN with fewer than :data:`MIN_CI_SEEDS` seeds)
     :param high: upper end
     :param n_seeds: seeds with a value in the bin
     """
@@ -822,7 +846,8 @@ def _binned(
         n[j] = col.size
         if col.size:
             mean[j] = col.mean()
-            low[j], high[j] = bootstrap_ci(col, stat="mean", seed=j)
+            if col.size >= MIN_CI_SEEDS:
+                low[j], high[j] = bootstrap_ci(col, stat="mean", seed=j)
     keep = n > 0
     return Curve(
         step=centres[keep], mean=mean[keep], low=low[keep], high=high[keep], n_seeds=n[keep].astype(np.int64)

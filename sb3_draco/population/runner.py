@@ -33,6 +33,7 @@ __all__ = [
     "SeedResult",
     "available_cores",
     "check_torch_threads",
+    "engine_seed",
     "load_frozen",
 ]
 
@@ -84,6 +85,16 @@ class SeedResult:
 
 def _child_seeds(seed: int, n: int) -> list[int]:
     return [int(c.generate_state(1)[0]) for c in np.random.SeedSequence(int(seed)).spawn(n)]
+
+
+def engine_seed(seed: int, spec: PopulationSpec) -> int:
+    """
+    The seed of the games of run seed ``seed`` (the learners get the other child seeds).
+
+    :param seed: the run seed
+    :param spec: the population
+    """
+    return _child_seeds(seed, 1 + len(spec.learners))[0]
 
 
 def load_frozen(algo: str) -> tuple[str, str]:
