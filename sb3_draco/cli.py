@@ -50,7 +50,8 @@ def _add_threads_arg(p: argparse.ArgumentParser) -> None:
         "--torch-threads",
         type=int,
         default=None,
-        help="torch intra-op threads (default: every available core; the learners take turns)",
+        help="torch intra-op threads (default: OMP_NUM_THREADS when set, else every available core; the learners "
+        "take turns)",
     )
 
 

@@ -243,3 +243,17 @@ def test_compare_resume_alone_and_ctrl_c_of_tune(tmp_path: Path) -> None:
         and "same command: sb3-draco tune " in last
         and "--scenario fp-hetero-payoff" in last
     )
+
+
+def test_omp_num_threads_is_the_default_thread_count(tmp_path: Path) -> None:
+    import os
+
+    pop = population(tmp_path / "pop.yaml")
+    out = tmp_path / "run"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    args = ["train", "--population", str(pop), "--steps", "20", "--seeds", "1", "--out", str(out), *FAST]
+    proc = subprocess.run(
+        [sys.executable, "-m", "sb3_draco.cli", *args], capture_output=True, text=True, env=env
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads((out / "seed_0" / "done.json").read_text())["torch_threads"] == 1

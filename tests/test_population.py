@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import threading
 from pathlib import Path
 from typing import Any
@@ -112,7 +113,19 @@ def test_mixed_population_lockstep_accounting(tmp_path: Path) -> None:
                 sum(float(r["game_payoff"]) for r in mine), float(mine[0]["welfare"]), rtol=1e-12
             )
     assert (tmp_path / "done.json").is_file()
-    assert {p.name for p in (tmp_path / "models").iterdir()} == {"dra.zip", "ppo.zip", "sac.zip"}
+    assert {p.name for p in (tmp_path / "models").iterdir()} == {
+        "dra.zip",
+        "ppo.zip",
+        "sac.zip",
+        "models.json",
+    }
+    index = json.loads((tmp_path / "models" / "models.json").read_text())
+    assert index["save_form"] == "full" and set(index["models"]) == {"dra", "ppo", "sac"}
+    assert index["models"]["dra"] == {
+        "file": "dra.zip",
+        "class": "DRACO2",
+        "bytes": (tmp_path / "models" / "dra.zip").stat().st_size,
+    }
 
 
 def test_seeded_runs_are_identical(tmp_path: Path) -> None:
@@ -264,6 +277,7 @@ def test_resume_after_kill_9_repeats_no_row_and_loses_none(tmp_path: Path) -> No
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)
     checkpoint_step = json.loads(meta.read_text())["step"]
+    assert json.loads(meta.read_text())["save_form"] == "full"
     steps = checkpoint_step + 15
     ref = PopulationRunner(
         mixed_spec(game_length=10),
@@ -341,3 +355,24 @@ def test_every_learner_gets_its_own_seed(tmp_path: Path) -> None:
     for seeds in seen.values():
         assert len(set(seeds)) == 3
     assert set(seen[7]).isdisjoint(seen[8])
+
+
+def test_the_default_thread_count_follows_the_users_choice(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from sb3_draco.population import runner
+
+    spec = mixed_spec()
+    previous = th.get_num_threads()
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    try:
+        th.set_num_threads(runner._THREADS_AT_IMPORT)  # as torch started: no choice of the user
+        assert PopulationRunner(spec, out_dir=tmp_path).torch_threads == runner.available_cores()
+        th.set_num_threads(1 if runner._THREADS_AT_IMPORT != 1 else 2)
+        assert PopulationRunner(spec, out_dir=tmp_path).torch_threads == th.get_num_threads()
+        th.set_num_threads(runner._THREADS_AT_IMPORT)
+        monkeypatch.setenv("OMP_NUM_THREADS", str(runner._THREADS_AT_IMPORT))
+        assert PopulationRunner(spec, out_dir=tmp_path).torch_threads == runner._THREADS_AT_IMPORT
+    finally:
+        th.set_num_threads(previous)
+    assert PopulationRunner(spec, out_dir=tmp_path, torch_threads=3).torch_threads == 3

@@ -197,7 +197,8 @@ def train_population(
     :param progress: progress bars
     :param tensorboard: TensorBoard logs
     :param command: the command line recorded in ``run.json``
-    :param torch_threads: torch intra-op threads (None: every available core); see :class:`PopulationRunner`
+    :param torch_threads: torch intra-op threads (None: the user's OMP_NUM_THREADS or torch count, else every
+        available core); see :class:`PopulationRunner`
     :return: one result per seed run in this call
     """
     out = Path(out_dir)
@@ -280,7 +281,8 @@ def compare_algorithms(
     :param progress: progress bars
     :param tensorboard: TensorBoard logs
     :param command: the command line recorded in ``run.json``
-    :param torch_threads: torch intra-op threads (None: every available core); see :class:`PopulationRunner`
+    :param torch_threads: torch intra-op threads (None: the user's OMP_NUM_THREADS or torch count, else every
+        available core); see :class:`PopulationRunner`
     :return: population folder name -> results of its seeds
     """
     algos = list(dict.fromkeys(algos))

@@ -29,10 +29,12 @@ from sb3_draco.population.train_log import TrainTable, learner_logger
 
 __all__ = [
     "CHECKPOINT_DIR",
+    "SAVE_FORM",
     "PopulationRunner",
     "SeedResult",
     "available_cores",
     "check_torch_threads",
+    "default_torch_threads",
     "engine_seed",
     "load_frozen",
 ]
@@ -46,13 +48,29 @@ def available_cores() -> int:
         return os.cpu_count() or 1
 
 
+#: torch's thread count when this module was first imported: a different count later was set by the user.
+_THREADS_AT_IMPORT = th.get_num_threads()
+
+
+def default_torch_threads() -> int:
+    """
+    The torch thread count of a run that does not give one: the user's choice when there is one
+    (``OMP_NUM_THREADS``, or ``torch.set_num_threads`` called after ``sb3_draco`` was imported), otherwise every
+    core this process may use.
+    """
+    current = th.get_num_threads()
+    if os.environ.get("OMP_NUM_THREADS", "").strip() or current != _THREADS_AT_IMPORT:
+        return current
+    return available_cores()
+
+
 def check_torch_threads(torch_threads: Any) -> None:
     """Raise a ``ValueError`` unless ``torch_threads`` is None (every core) or an integer >= 1."""
     if torch_threads is not None and (
         isinstance(torch_threads, bool) or not isinstance(torch_threads, int) or torch_threads < 1
     ):
         raise ValueError(
-            f"torch_threads={torch_threads!r} is invalid: must be None (all cores) or an integer >= 1"
+            f"torch_threads={torch_threads!r} is invalid: must be None (the default count) or an integer >= 1"
         )
 
 
@@ -60,6 +78,10 @@ CHECKPOINT_DIR = "checkpoint"
 #: Every step's learner actions: a checkpoint rebuilds the games by replaying them (see LockstepGame.replay).
 ACTION_LOG = "actions.bin"
 _STATE_FILE = "state.pkl"
+#: How checkpoints and final models are saved: ``model.save(path)`` with its defaults, which keep everything
+#: ``load`` needs to continue training (DRACO2's FSP memory and credit replay included).
+SAVE_FORM = "full"
+MODELS_INDEX = "models.json"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -126,7 +148,8 @@ class PopulationRunner:
     :param checkpoint_every: save a checkpoint every this many engine steps (None: never)
     :param progress: show a progress bar
     :param tensorboard: write TensorBoard logs under ``out_dir/tb``
-    :param torch_threads: torch intra-op threads; None: every core this process may use. The learners take turns
+    :param torch_threads: torch intra-op threads; None: :func:`default_torch_threads` (``OMP_NUM_THREADS`` or a
+        count set with ``torch.set_num_threads``, else every core this process may use). The learners take turns
         (one runs while the others wait), so the one running gets all cores for its updates; runs with the same
         thread count are reproducible
     :param turn_timeout: seconds a learner may hold the turn before the run is stopped (None: no limit)
@@ -171,7 +194,7 @@ class PopulationRunner:
         self.checkpoint_every = checkpoint_every
         self.progress = progress
         self.tensorboard = tensorboard
-        self.torch_threads = available_cores() if torch_threads is None else torch_threads
+        self.torch_threads = default_torch_threads() if torch_threads is None else torch_threads
         self.turn_timeout = turn_timeout
         self.models: dict[str, BaseAlgorithm] = {}
         self.callbacks: dict[str, list[BaseCallback]] = dict(callbacks or {})
@@ -252,7 +275,10 @@ class PopulationRunner:
         with (tmp / _STATE_FILE).open("wb") as fh:
             cloudpickle.dump(state, fh)
         (tmp / "meta.json").write_text(
-            json.dumps({"step": step, "population": self.spec.name, "seed": self.seed}), encoding="utf-8"
+            json.dumps(
+                {"step": step, "population": self.spec.name, "seed": self.seed, "save_form": SAVE_FORM}
+            ),
+            encoding="utf-8",
         )
         # Swap so that a kill at any moment leaves one complete checkpoint (checkpoint/ or checkpoint.old/).
         if final.exists():
@@ -402,8 +428,22 @@ class PopulationRunner:
         seconds = time.perf_counter() - t0
         models_dir = self.out_dir / "models"
         models_dir.mkdir(exist_ok=True)
+        saved: dict[str, Any] = {}
         for name, model in self.models.items():
-            model.save(models_dir / f"{name}.zip")
+            path = models_dir / f"{name}.zip"
+            model.save(path)
+            saved[name] = {"file": path.name, "class": type(model).__name__, "bytes": path.stat().st_size}
+        (models_dir / MODELS_INDEX).write_text(
+            json.dumps(
+                {
+                    "save_form": SAVE_FORM,
+                    "meaning": "model.save defaults: load() continues training (FSP memory, replay included)",
+                    "models": saved,
+                },
+                indent=2,
+            ),
+            encoding="utf-8",
+        )
         made = end - start
         fps = made * spec.n_games / seconds if seconds > 0 else math.inf
         (self.out_dir / "done.json").write_text(
