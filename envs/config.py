@@ -17,7 +17,11 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["AuctionConfig"]
+__all__ = ["MAX_MONEY", "AuctionConfig"]
+
+#: Largest money amount a field may hold (prices, costs, reserves, values, penalty). A game's sums and the Jain
+#: index's squares of payments stay far inside float64 with it, so a step cannot overflow to inf or NaN.
+MAX_MONEY = 1e12
 
 _MECHANISMS = ("first_price", "second_price")
 _DIRECTIONS = ("reverse", "forward")
@@ -154,12 +158,31 @@ class AuctionConfig:
         set_(
             self,
             "initial_reserve",
-            _as_float("initial_reserve", self.initial_reserve, 0.0, low_open=True, allow_inf=True),
+            _as_float(
+                "initial_reserve",
+                self.initial_reserve,
+                0.0,
+                MAX_MONEY,
+                low_open=True,
+                allow_inf=True,
+                allowed=f"a finite number in (0, {MAX_MONEY:g}] (or math.inf)",
+            ),
         )
         for name in ("carrying_cost", "joining_cost", "entry_cost", "backoff_cost", "bankruptcy_penalty"):
-            set_(self, name, _as_float(name, getattr(self, name), 0.0))
-        set_(self, "min_price", _as_float("min_price", self.min_price, 0.0))
-        set_(self, "max_price", _as_float("max_price", self.max_price, 0.0, low_open=True))
+            set_(self, name, _as_float(name, getattr(self, name), 0.0, MAX_MONEY))
+        set_(self, "min_price", _as_float("min_price", self.min_price, 0.0, MAX_MONEY))
+        set_(
+            self,
+            "max_price",
+            _as_float(
+                "max_price",
+                self.max_price,
+                0.0,
+                MAX_MONEY,
+                low_open=True,
+                allowed=f"a finite number in (0, {MAX_MONEY:g}]",
+            ),
+        )
         if self.max_price <= self.min_price:
             raise _fail("max_price", self.max_price, f"a finite number > min_price={self.min_price:g}")
         set_(self, "max_duration", _as_int("max_duration", self.max_duration, 1))
@@ -174,8 +197,19 @@ class AuctionConfig:
             "value_distribution",
             _as_choice("value_distribution", self.value_distribution, _DISTRIBUTIONS),
         )
-        set_(self, "value_low", _as_float("value_low", self.value_low, 0.0))
-        set_(self, "value_high", _as_float("value_high", self.value_high, 0.0, low_open=True))
+        set_(self, "value_low", _as_float("value_low", self.value_low, 0.0, MAX_MONEY))
+        set_(
+            self,
+            "value_high",
+            _as_float(
+                "value_high",
+                self.value_high,
+                0.0,
+                MAX_MONEY,
+                low_open=True,
+                allowed=f"a finite number in (0, {MAX_MONEY:g}]",
+            ),
+        )
         if self.value_high <= self.value_low:
             raise _fail("value_high", self.value_high, f"a finite number > value_low={self.value_low:g}")
         if self.reserve_price is not None:

@@ -129,3 +129,44 @@ def test_file_with_bad_suffix_or_content(tmp_path) -> None:
     unknown.write_text('{"n_bidders": 3, "colour": "red"}')
     with pytest.raises(ValueError, match="colour"):
         AuctionConfig.load(unknown)
+
+
+@pytest.mark.parametrize(
+    "field",
+    ["max_price", "min_price", "initial_reserve", "carrying_cost", "joining_cost", "bankruptcy_penalty"],
+)
+def test_money_fields_are_bounded(field: str) -> None:
+    from sb3_draco.envs.config import MAX_MONEY
+
+    with pytest.raises(ValueError, match=rf"AuctionConfig\.{field}=1e\+308 is invalid: must be .*1e\+12"):
+        AuctionConfig(**{field: 1e308})
+    big = AuctionConfig(max_price=MAX_MONEY, initial_reserve=float("inf"), joining_cost=MAX_MONEY)
+    assert big.max_price == MAX_MONEY and big.initial_reserve == float("inf")
+
+
+def test_a_game_at_the_money_bounds_pays_finite_amounts() -> None:
+    import gymnasium as gym
+    import numpy as np
+
+    from sb3_draco.envs import BidderEnv
+    from sb3_draco.envs.config import MAX_MONEY
+
+    config = AuctionConfig(
+        max_price=MAX_MONEY,
+        initial_reserve=float("inf"),
+        joining_cost=MAX_MONEY,
+        carrying_cost=MAX_MONEY,
+        entry_cost=MAX_MONEY,
+        game_length=50,
+    )
+    env = BidderEnv(config, seed=0)
+    env.reset(seed=0)
+    with np.errstate(all="raise"):  # an overflow would raise here
+        for t in range(config.game_length):
+            action = np.ones(env.action_space.shape, dtype=np.float32) * (t % 2)
+            _, reward, terminated, truncated, info = env.step(action)
+            assert np.isfinite(reward)
+            if terminated or truncated:
+                assert np.isfinite(info["game_payoff"])
+                break
+    assert isinstance(env, gym.Env)
