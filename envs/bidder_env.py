@@ -29,6 +29,7 @@ from sb3_draco.envs.game import AuctionGame, StepResult
 from sb3_draco.envs.history import HistoryBuffer, history_space, validate_history
 from sb3_draco.envs.observation import N_FEATURES, feature_bounds
 from sb3_draco.envs.opponents import OpponentSet, make_opponents
+from sb3_draco.envs.render import TEXT_RENDER_MODES, check_render_mode, seat_text
 
 __all__ = ["ACTION_MODES", "REWARD_MODES", "SYNC_MODES", "BidderEnv", "SeatRunner", "resolve_config"]
 
@@ -832,11 +833,12 @@ class BidderEnv(SeatViewProperties, gym.Env):
     :param max_episode_steps: additionally truncate an episode after this many decisions (the game goes on)
     :param shading_max: largest shading factor (``action_mode="shading"``; see ``ActionMap``)
     :param reverse_shading: reverse-auction shading form, ``"cost"`` or ``"mirror"``
-    :param render_mode: only ``None`` is supported
+    :param render_mode: ``None``, ``"human"`` (prints one line of the seat's state per step) or ``"ansi"``
+        (:meth:`render` returns that line)
     :param config_overrides: ``AuctionConfig`` field overrides, e.g. ``max_price=8.0``
     """
 
-    metadata: dict[str, Any] = {"render_modes": []}
+    metadata: dict[str, Any] = {"render_modes": list(TEXT_RENDER_MODES), "render_fps": 4}
 
     def __init__(
         self,
@@ -855,12 +857,8 @@ class BidderEnv(SeatViewProperties, gym.Env):
         **config_overrides: Any,
     ) -> None:
         super().__init__()
-        if render_mode is not None:
-            raise TypeError(
-                # TypeError, like an unexpected keyword: SB3 retries gym.make without render_mode="rgb_array".
-                f"BidderEnv: render_mode={render_mode!r} is not supported: must be None (no rendering)"
-            )
-        self.render_mode = None
+        self.render_mode = check_render_mode("BidderEnv", render_mode)
+        self._last_info: dict[str, Any] | None = None
         self.config = resolve_config(config, config_overrides, "BidderEnv")
         self._runner = SeatRunner(
             self.config,
@@ -932,6 +930,10 @@ class BidderEnv(SeatViewProperties, gym.Env):
                 "be finite (NaN/inf are reported, never clipped)"
             )
         obs, reward, done, infos, terminal = self._runner.step_checked(a[None])
+        if self.render_mode is not None:
+            self._last_info = infos[0]
+            if self.render_mode == "human":
+                print(self._text())
         if done[0]:
             # gymnasium: the episode's last observation is returned; reset() then starts the next episode.
             return terminal[0], float(reward[0]), False, True, infos[0]
@@ -945,9 +947,20 @@ class BidderEnv(SeatViewProperties, gym.Env):
         """
         self._runner.set_opponents(opponents)
 
-    def render(self) -> None:
-        """No rendering (``render_mode`` is always ``None``)."""
-        return None
+    def _text(self) -> str:
+        state = self._runner.game.state
+        seat = self._runner.seat
+        return (
+            f"seat {seat} | step {int(state.step_in_game[0])}/{self.config.game_length} | reserve "
+            f"{float(state.reserve[0, seat]):.4g} | {seat_text(self._last_info)}"
+        )
+
+    def render(self) -> str | None:
+        """
+        ``"ansi"``: the line of the seat's state after the last step; ``"human"`` prints it at every step and this
+        returns None, as does ``render_mode=None``.
+        """
+        return self._text() if self.render_mode == "ansi" else None
 
     def close(self) -> None:
         """Nothing to release."""

@@ -24,6 +24,7 @@ from sb3_draco.envs.config import AuctionConfig
 from sb3_draco.envs.game import AuctionGame
 from sb3_draco.envs.history import HistoryBuffer, history_space, validate_history
 from sb3_draco.envs.observation import N_FEATURES, feature_bounds
+from sb3_draco.envs.render import TEXT_RENDER_MODES, check_render_mode, seat_text
 
 __all__ = ["AuctionParallelEnv"]
 
@@ -40,11 +41,17 @@ class AuctionParallelEnv(ParallelEnv):
     :param reward_mode: ``"payoff"`` (each seat's payoff this step), ``"payoff+extrinsic"`` or ``"extrinsic"``
     :param shading_max: largest shading factor (``action_mode="shading"``)
     :param reverse_shading: reverse-auction shading form, ``"cost"`` or ``"mirror"``
-    :param render_mode: only ``None`` is supported
+    :param render_mode: ``None``, ``"human"`` (prints one line of every bidder's state per step) or ``"ansi"``
+        (:meth:`render` returns that line)
     :param config_overrides: ``AuctionConfig`` field overrides
     """
 
-    metadata: dict[str, Any] = {"name": "sb3_draco_auction_v0", "render_modes": [], "is_parallelizable": True}
+    metadata: dict[str, Any] = {
+        "name": "sb3_draco_auction_v0",
+        "render_modes": list(TEXT_RENDER_MODES),
+        "render_fps": 4,
+        "is_parallelizable": True,
+    }
 
     def __init__(
         self,
@@ -60,12 +67,8 @@ class AuctionParallelEnv(ParallelEnv):
         **config_overrides: Any,
     ) -> None:
         owner = "AuctionParallelEnv"
-        if render_mode is not None:
-            raise TypeError(
-                # TypeError, like an unexpected keyword: SB3 retries gym.make without render_mode="rgb_array".
-                f"{owner}: render_mode={render_mode!r} is not supported: must be None (no rendering)"
-            )
-        self.render_mode = None
+        self.render_mode = check_render_mode(owner, render_mode)
+        self._last_infos: dict[str, dict[str, Any]] = {}
         self.config = resolve_config(config, config_overrides, owner)
         self.reward_mode = _choice(owner, "reward_mode", reward_mode, REWARD_MODES)
         _choice(owner, "action_mode", action_mode, ("absolute", "shading"))
@@ -289,11 +292,23 @@ class AuctionParallelEnv(ParallelEnv):
             infos[name] = info
         if game_end:
             self.agents = []
+        if self.render_mode is not None:
+            self._last_infos = infos
+            if self.render_mode == "human":
+                print(self._text())
         return obs, rewards, terminations, truncations, infos
 
-    def render(self) -> None:
-        """No rendering (``render_mode`` is always ``None``)."""
-        return None
+    def _text(self) -> str:
+        step = int(self.game.state.step_in_game[0])
+        seats = " | ".join(f"{name}: {seat_text(info)}" for name, info in self._last_infos.items())
+        return f"step {step}/{self.config.game_length} | {seats or 'no step yet'}"
+
+    def render(self) -> str | None:
+        """
+        ``"ansi"``: the line of every bidder's state after the last step; ``"human"`` prints it at every step and
+        this returns None, as does ``render_mode=None``.
+        """
+        return self._text() if self.render_mode == "ansi" else None
 
     def close(self) -> None:
         """Nothing to release."""

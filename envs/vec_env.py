@@ -29,6 +29,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 
 from sb3_draco.envs.bidder_env import SeatRunner, SeatViewProperties, resolve_config
 from sb3_draco.envs.config import AuctionConfig
+from sb3_draco.envs.render import check_render_mode, seat_text
 
 __all__ = ["AuctionVecEnv"]
 
@@ -52,6 +53,8 @@ class AuctionVecEnv(SeatViewProperties, VecEnv):
     :param max_episode_steps: additionally truncate episodes after this many steps (per game)
     :param shading_max: largest shading factor (``action_mode="shading"``)
     :param reverse_shading: reverse-auction shading form, ``"cost"`` or ``"mirror"``
+    :param render_mode: ``None``, ``"human"`` (prints one line of the seat's state per game and step) or
+        ``"ansi"`` (:meth:`render_text` returns those lines)
     :param config_overrides: ``AuctionConfig`` field overrides
     """
 
@@ -70,8 +73,11 @@ class AuctionVecEnv(SeatViewProperties, VecEnv):
         max_episode_steps: int | None = None,
         shading_max: float | None = None,
         reverse_shading: str = "cost",
+        render_mode: str | None = None,
         **config_overrides: Any,
     ) -> None:
+        mode = check_render_mode("AuctionVecEnv", render_mode)
+        self._last_infos: list[dict[str, Any]] = []
         self.config = resolve_config(config, config_overrides, "AuctionVecEnv")
         self._runner = SeatRunner(
             self.config,
@@ -89,7 +95,7 @@ class AuctionVecEnv(SeatViewProperties, VecEnv):
             reverse_shading=reverse_shading,
             owner="AuctionVecEnv",
         )
-        self.render_mode = None
+        self.render_mode = mode  # VecEnv.__init__ reads it through get_attr
         self._pending_actions: np.ndarray | None = None
         super().__init__(self._runner.n_games, self._runner.observation_space, self._runner.action_space)
 
@@ -143,7 +149,33 @@ class AuctionVecEnv(SeatViewProperties, VecEnv):
                 info = infos[i]
                 info["terminal_observation"] = closing[k]
                 info["TimeLimit.truncated"] = True
+        if self.render_mode is not None:
+            self._last_infos = infos
+            if self.render_mode == "human":
+                print("\n".join(self.render_text()))
         return obs, reward.astype(np.float32), done, infos
+
+    def render_text(self) -> list[str]:
+        """One line per game: the seat's state after the last step (``render_mode`` ``"human"``/``"ansi"``)."""
+        state = self._runner.game.state
+        seat = self._runner.seat
+        infos = self._last_infos or [{}] * self.num_envs
+        return [
+            f"game {g} seat {seat} | step {int(state.step_in_game[g])}/{self.config.game_length} | reserve "
+            f"{float(state.reserve[g, seat]):.4g} | {seat_text(info or None)}"
+            for g, info in enumerate(infos)
+        ]
+
+    def render(self, mode: str | None = None) -> np.ndarray | None:
+        """
+        No image: ``"human"`` prints :meth:`render_text` at every step (and here), ``"ansi"`` has
+        :meth:`render_text`; the return value is None.
+
+        :param mode: defaults to ``render_mode``
+        """
+        if (mode or self.render_mode) == "human":
+            print("\n".join(self.render_text()))
+        return None
 
     def close(self) -> None:
         """Nothing to release."""

@@ -469,8 +469,8 @@ def test_bad_arguments(kwargs: dict, pattern: str) -> None:
 
 def test_render_mode_is_a_type_error() -> None:
     # A TypeError (like an unexpected keyword) lets SB3 retry gym.make without render_mode="rgb_array".
-    with pytest.raises(TypeError, match="render_mode='human' is not supported: must be None"):
-        BidderEnv(render_mode="human")
+    with pytest.raises(TypeError, match="render_mode='rgb_array' is not supported: must be None"):
+        BidderEnv(render_mode="rgb_array")
 
 
 def test_config_overrides_and_gym_wrappers() -> None:

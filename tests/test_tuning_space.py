@@ -9,12 +9,13 @@ import pytest
 from torch import nn
 
 from sb3_draco.envs import AuctionVecEnv
-from sb3_draco.population.learners import ALGORITHMS, build_learner
+from sb3_draco.population.learners import ALGORITHMS, build_learner, check_hyperparams
 from sb3_draco.population.scenarios import scenario_config
 from sb3_draco.tuning.space import (
     HYPERPARAMS_CONVERTER,
     HYPERPARAMS_SAMPLER,
     NET_ARCHS,
+    ZOO_ENV_KWARGS,
     convert_draco2_params,
     convert_params,
     default_space,
@@ -157,11 +158,16 @@ def test_bad_space_files(tmp_path: Path) -> None:
 def test_zoo_style_entry_points() -> None:
     study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0), direction="maximize")
     trial = study.ask()
-    raw = sample_draco2_params(trial, n_actions=3, n_envs=8, additional_args={})
-    assert "backoff_threshold" in raw and "xi" in raw
-    kwargs = convert_draco2_params(raw)
-    assert "backoff_threshold" not in kwargs and kwargs["xi"] == raw["xi"]
+    kwargs = sample_draco2_params(trial, n_actions=3, n_envs=8, additional_args={})
+    # rl-zoo3 passes the sample to the constructor: only constructor arguments, the env settings aside.
+    check_hyperparams("draco2-dra", kwargs)
+    assert "backoff_threshold" not in kwargs and kwargs["xi"] == trial.params["xi"]
+    env_kwargs = trial.user_attrs[ZOO_ENV_KWARGS]
+    assert env_kwargs["backoff_threshold"] == trial.params["backoff_threshold"]
+    assert convert_draco2_params(trial.params) == kwargs  # the converter rebuilds them from trial.params
     assert set(HYPERPARAMS_SAMPLER) == set(HYPERPARAMS_CONVERTER) == set(ALGORITHMS)
     other = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0), direction="maximize")
-    ppo = HYPERPARAMS_SAMPLER["ppo"](other.ask())
-    assert "clip_range" in HYPERPARAMS_CONVERTER["ppo"](ppo, 8)
+    ppo_trial = other.ask()
+    ppo = HYPERPARAMS_SAMPLER["ppo"](ppo_trial)
+    check_hyperparams("ppo", ppo)
+    assert "clip_range" in ppo and HYPERPARAMS_CONVERTER["ppo"](ppo_trial.params, 8) == ppo

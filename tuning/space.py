@@ -15,7 +15,8 @@ sizes, ``one_minus_gamma`` for discount factors. A YAML file overrides it (:func
 The sampled values are mapped by :func:`convert_params` to constructor arguments (``policy_kwargs`` for the
 network), the tuned seat's ``AuctionConfig`` overrides (``backoff_threshold``) and the view's history length
 (``nu``). The zoo-style entry points :func:`sample_draco2_params` / :func:`convert_draco2_params` and the
-registries :data:`HYPERPARAMS_SAMPLER` / :data:`HYPERPARAMS_CONVERTER` expose the same for other tools.
+registries :data:`HYPERPARAMS_SAMPLER` / :data:`HYPERPARAMS_CONVERTER` follow rl-zoo3's contract (the sampler
+returns constructor arguments; the env settings go to the trial's user attribute :data:`ZOO_ENV_KWARGS`).
 """
 
 from __future__ import annotations
@@ -34,12 +35,14 @@ __all__ = [
     "HYPERPARAMS_SAMPLER",
     "NET_ARCHS",
     "SPECIAL_PARAMS",
+    "ZOO_ENV_KWARGS",
     "Converted",
     "Param",
     "SearchSpace",
     "convert_draco2_params",
     "convert_params",
     "default_space",
+    "env_kwargs_of",
     "load_space",
     "sample_draco2_params",
     "space_from_dict",
@@ -625,6 +628,34 @@ def convert_params(algo: str, sampled: Mapping[str, Any], n_envs: int | None = N
 
 
 # ------------------------------------------------------------------------------------------------ zoo style
+#: Trial user attribute holding the env kwargs of a zoo-style sample (the threshold and the history).
+ZOO_ENV_KWARGS = "env_kwargs"
+
+
+def env_kwargs_of(converted: Converted) -> dict[str, Any]:
+    """
+    The view keyword arguments of a converted sample (``gym.make(env_id, **kwargs)`` / rl-zoo3's
+    ``--env-kwargs``): ``backoff_threshold`` (an ``AuctionConfig`` field, for every seat of the single-seat view)
+    and ``history`` (the window ``nu``).
+
+    :param converted: from :func:`convert_params`
+    """
+    out: dict[str, Any] = dict(converted.config)
+    if converted.history is not None:
+        out["history"] = converted.history
+    return out
+
+
+def _zoo_sample(
+    algo: str, trial: optuna.Trial, n_envs: int | None, additional_args: Mapping[str, Any] | None
+) -> dict[str, Any]:
+    space = (additional_args or {}).get("space") or default_space(algo)
+    converted = convert_params(algo, space.sample(trial), n_envs)
+    # rl-zoo3 passes the sample to the constructor: the env settings go to the trial, for the env factory.
+    trial.set_user_attr(ZOO_ENV_KWARGS, env_kwargs_of(converted))
+    return converted.hyperparams
+
+
 def _zoo_sampler(algo: str) -> Callable[..., dict[str, Any]]:
     def sample(
         trial: optuna.Trial,
@@ -632,13 +663,12 @@ def _zoo_sampler(algo: str) -> Callable[..., dict[str, Any]]:
         n_envs: int | None = None,
         additional_args: Mapping[str, Any] | None = None,
     ) -> dict[str, Any]:
-        space = (additional_args or {}).get("space") or default_space(algo)
-        return space.sample(trial)
+        return _zoo_sample(algo, trial, n_envs, additional_args)
 
     sample.__name__ = f"sample_{algo.replace('-', '_')}_params"
     sample.__doc__ = (
-        f"rl-zoo3-style sampler of {algo!r}: the raw search values of the default space (or "
-        "``additional_args['space']``); :func:`convert_params` maps them to constructor arguments."
+        f"rl-zoo3-style sampler of {algo!r}: constructor arguments of a sample of the default space (or "
+        f"``additional_args['space']``); the env settings are in the trial's user attribute {ZOO_ENV_KWARGS!r}."
     )
     return sample
 
@@ -658,34 +688,35 @@ def sample_draco2_params(
     additional_args: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """
-    rl-zoo3-style sampler of DRACO2 (variant ``additional_args['algo']``, default ``"draco2-dra"``): the raw
-    search values (``backoff_threshold``, ``xi``, ``extrinsic_weight``, learning rates, ``nu``, ``eta_c``,
-    ``n_steps``, ``ent_coef``, network sizes); ``additional_args['space']`` replaces the default space.
+    rl-zoo3-style sampler of DRACO2 (variant ``additional_args['algo']``, default ``"draco2-dra"``), as
+    rl-zoo3's ``-optimize`` calls it: the DRACO2 constructor arguments of one sample (``xi``,
+    ``extrinsic_weight``, learning rates, ``nu``, ``eta_c``, ``n_steps``, ``ent_coef``, ``policy_kwargs``).
+    The backoff threshold and the history length are env settings: they are left out and stored as the
+    trial's user attribute :data:`ZOO_ENV_KWARGS` (``{"backoff_threshold": ..., "history": ...}``), which
+    ``python -m sb3_draco.zoo`` passes to the envs. ``additional_args['space']`` replaces the default space.
 
     :param trial: the Optuna trial
     :param n_actions: unused (zoo signature)
-    :param n_envs: unused (zoo signature)
+    :param n_envs: parallel envs (caps on-policy batch sizes)
     :param additional_args: ``{"algo": ..., "space": SearchSpace}``
-    :return: search name -> value
+    :return: constructor keyword arguments
     """
     args = dict(additional_args or {})
-    algo = args.get("algo", "draco2-dra")
-    space = args.get("space") or default_space(algo)
-    return space.sample(trial)
+    return _zoo_sample(args.get("algo", "draco2-dra"), trial, n_envs, args)
 
 
 def convert_draco2_params(sampled: Mapping[str, Any], n_envs: int | None = None) -> dict[str, Any]:
     """
-    DRACO2 constructor arguments of sampled values (zoo style; the threshold and the history are left out,
-    see :func:`convert_params` for all of it).
+    DRACO2 constructor arguments of a trial's raw values (``trial.params``), as rl-zoo3's converter (the
+    threshold and the history are left out: see :func:`env_kwargs_of`).
 
-    :param sampled: from :func:`sample_draco2_params`
+    :param sampled: the trial's raw values
     :param n_envs: unused by DRACO2
     """
     return convert_params("draco2-dra", sampled, n_envs).hyperparams
 
 
-#: Learner name -> zoo-style sampler ``(trial, n_actions, n_envs, additional_args) -> raw values``.
+#: Learner name -> zoo-style sampler ``(trial, n_actions, n_envs, additional_args) -> constructor kwargs``.
 HYPERPARAMS_SAMPLER: dict[str, Callable[..., dict[str, Any]]] = {
     name: (sample_draco2_params if name == "draco2-dra" else _zoo_sampler(name)) for name in _DEFAULTS
 }
