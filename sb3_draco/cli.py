@@ -165,15 +165,21 @@ def _algos(text: str) -> list[str]:
     return list(dict.fromkeys(algos))
 
 
-def _resume_train(args: argparse.Namespace, given: set[str]) -> None:
+def _read_resumed(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``run.json`` of ``--resume``, which must be a folder of this command's kind."""
     from sb3_draco.population.experiment import read_run
 
     data = read_run(args.resume)
-    if data["kind"] != "train":
+    if data["kind"] != args.command:
         raise ValueError(
             f"--resume {args.resume!r} is a {data['kind']!r} folder: continue it with `sb3-draco {data['kind']} "
             f"--resume {args.resume}`"
         )
+    return data
+
+
+def _resume_train(args: argparse.Namespace, given: set[str]) -> None:
+    data = _read_resumed(args)
     raw = data.get("population")
     pop: dict[str, Any] = raw if isinstance(raw, dict) else {}
     stored: dict[str, Any] = {"steps": data.get("steps"), "seeds": data.get("seeds")}
@@ -188,14 +194,7 @@ def _resume_train(args: argparse.Namespace, given: set[str]) -> None:
 
 
 def _resume_compare(args: argparse.Namespace, given: set[str]) -> None:
-    from sb3_draco.population.experiment import read_run
-
-    data = read_run(args.resume)
-    if data["kind"] != "compare":
-        raise ValueError(
-            f"--resume {args.resume!r} is a {data['kind']!r} folder: continue it with `sb3-draco {data['kind']} "
-            f"--resume {args.resume}`"
-        )
+    data = _read_resumed(args)
     stored: dict[str, Any] = {
         "steps": data.get("steps"),
         "seeds": data.get("seeds"),

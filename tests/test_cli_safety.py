@@ -105,6 +105,8 @@ def test_out_that_is_a_file_or_under_one(tmp_path: Path) -> None:
         assert_one_line_error(compare, str(out))
         run = cli("run", "--out", str(out), "--quiet")
         assert_one_line_error(run, str(out))
+        eq = cli("equilibrium", "--check", "B6", "--algos", "ppo", "--steps", "256", "--out", str(out))
+        assert_one_line_error(eq, str(out))
     assert blocker.read_text(encoding="utf-8") == "not a folder"
 
 
@@ -257,3 +259,31 @@ def test_omp_num_threads_is_the_default_thread_count(tmp_path: Path) -> None:
     )
     assert proc.returncode == 0, proc.stderr
     assert json.loads((out / "seed_0" / "done.json").read_text())["torch_threads"] == 1
+
+
+def test_the_demo_puts_draco2_and_stock_learners_in_one_game() -> None:
+    from sb3_draco.cli import MAIN_JOB
+    from sb3_draco.population import get_scenario, mixed_population
+
+    spec = mixed_population(get_scenario(MAIN_JOB["scenario"]), MAIN_JOB["algos"])
+    labels = {ls.label for ls in spec.learners}
+    assert "DRA" in labels and {"PPO", "A2C"} <= labels
+    assert MAIN_JOB["steps"] >= 2 * spec.config.game_length  # games end, so the report has figures
+
+
+@pytest.mark.slow
+def test_the_demo_writes_plots_and_a_report_and_says_what_to_run_next(tmp_path: Path) -> None:
+    out = tmp_path / "demo"
+    proc = cli("run", "--out", str(out), "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.strip().splitlines()
+    assert lines[0] == f"run folder: {out.resolve()}" and "sb3-draco train --scenario" in proc.stdout
+    assert lines[-1].startswith("(docs/population.md")
+    report = (out / "report.md").read_text(encoding="utf-8")
+    assert (
+        "| DRA |" in report
+        and "| PPO |" in report
+        and "| A2C |" in report
+        and "reference: scripted" in report
+    )
+    assert any((out / "plots").glob("*.png"))

@@ -140,9 +140,40 @@ def run_equilibrium_cli(args: argparse.Namespace) -> int:
     Run the checks of parsed arguments, write the report, print a summary.
 
     :param args: the namespace of :func:`add_equilibrium_parser`'s parser
-    :return: 0 when every run passed, 1 when some criterion failed, 2 for bad input (message on stderr); B8 is a
-        diagnostic: its verdict does not change the exit code
+    :return: 0 when every run passed, 1 when some criterion failed, 2 for bad input or a file system error
+        (message on stderr), 130 interrupted; B8 is a diagnostic: its verdict does not change the exit code
     """
+    from sb3_draco.population.experiment import check_out_dir
+
+    try:
+        checks, algos, seeds, steps, n_envs, n_eval = _plan(args)
+        check_out_dir(args.out)
+    except (ValueError, TypeError) as exc:
+        print(f"{_PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        return _run_checks(args, checks, algos, seeds, steps, n_envs, n_eval)
+    except KeyboardInterrupt:
+        print(
+            f"{_PROG}: interrupted: {args.out} keeps the report of the runs that finished; run the same command "
+            "again for the others (a run is not resumed midway)",
+            file=sys.stderr,
+        )
+        return 130
+    except OSError as exc:
+        print(f"{_PROG}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _run_checks(
+    args: argparse.Namespace,
+    checks: list[str],
+    algos: list[str],
+    seeds: list[int],
+    steps: int | None,
+    n_envs: int,
+    n_eval: int | None,
+) -> int:
     from tqdm.auto import tqdm
 
     from sb3_draco.experiments.equilibrium import (
@@ -153,11 +184,6 @@ def run_equilibrium_cli(args: argparse.Namespace) -> int:
     )
     from sb3_draco.experiments.selfplay import SELFPLAY_CHECK, SelfPlayResult, run_selfplay_check
 
-    try:
-        checks, algos, seeds, steps, n_envs, n_eval = _plan(args)
-    except (ValueError, TypeError) as exc:
-        print(f"{_PROG}: error: {exc}", file=sys.stderr)
-        return 2
     runs = [(c, a, s) for c in checks for a in algos for s in seeds]
     defaults = {
         **{c: x.default_steps for c, x in EQUILIBRIUM_CHECKS.items()},
