@@ -47,6 +47,8 @@ def _experiment_manager() -> Any:
         """rl-zoo3's manager; during an ``-optimize`` trial its envs get the trial's env settings."""
 
         _trial: Any = None
+        env_kwargs: dict[str, Any]
+        eval_env_kwargs: dict[str, Any]
 
         def objective(self, trial: Any) -> float:
             self._trial = trial

@@ -24,8 +24,6 @@ def _views() -> dict[str, Any]:
     }
 
 
-# The engine keeps its scoring rule as a closure (mechanisms.score_into), which pickle cannot name.
-@pytest.mark.xfail(strict=True, reason="engine rewrite", raises=(AttributeError, pickle.PicklingError))
 @pytest.mark.parametrize("name", ["game", "bidder_env", "vec_env", "parallel_env"])
 def test_views_pickle_and_play_on_alike(name: str) -> None:
     view = _views()[name]
