@@ -418,10 +418,9 @@ CHECK_HYPERPARAMS.update(
 # 2048: twice PPO's, because with FSP (eta 0.5) only the best response's half of the rows carries the actor's
 # gradient. With PPO's 512 / 1024 the threshold drifted up to 0.80 and the bids flattened (OLS 0.95 v + 0.19) by
 # 140k steps on seed 0, as PPO's did with too small rollouts. The advantage stays DRACO2's (differential TD error
-# with rho, FSP mask correction), as do FSP (eta 0.5) and the policy. SHT passes seeds 0-2 with it; CUR and DRA
-# with the same settings join too often (thresholds 0.51-0.56, 0.31-0.41): their reward's curiosity bonus pays
-# for the less predictable outcome of a join (CUR seed 0, 60k steps: 0.547 with xi 0.2, 0.663 with xi 0; xi is
-# left at its default, docs/equilibrium.md, "Why B9 is hard").
+# with rho, FSP mask correction), as do FSP (eta 0.5) and the policy. SHT and CUR pass seeds 0-2 with it (CUR
+# thanks to the curiosity error baseline); DRA joins too often through its learned credit multipliers
+# (docs/equilibrium.md, "Why B9 is hard").
 _DRACO2_B9: dict[str, Any] = {
     **_DRACO2_BASE,
     "clip_range": 0.2,
