@@ -26,6 +26,7 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -m "not slow" -n 2 -q
 
 test-slow: $(STAMP)
+	$(BIN)/pip install --quiet -e ".[dev,tune,zoo]"  # the rl-zoo3 test is slow-only
 	$(BIN)/python -m pytest -m slow -q
 
 lint: $(STAMP)
