@@ -19,11 +19,15 @@ unreachable server raise a ``ValueError`` whose message names the URL (password 
 from __future__ import annotations
 
 import dataclasses
+import time
 import warnings
 from pathlib import Path
 from typing import Any
 
 __all__ = ["StorageInfo", "default_storage_url", "make_storage", "parse_storage"]
+
+#: Attempts at opening a database storage while another worker creates its tables.
+_SCHEMA_ATTEMPTS = 5
 
 #: Python modules of the database drivers SQLAlchemy uses by default, and the package that provides them.
 _DRIVER_PACKAGES: dict[str, str] = {
@@ -203,7 +207,7 @@ def make_storage(
 
     import sqlalchemy
     from sqlalchemy.engine import make_url
-    from sqlalchemy.exc import SQLAlchemyError
+    from sqlalchemy.exc import IntegrityError, SQLAlchemyError
 
     backend = make_url(info.url).get_backend_name()
     if info.path is not None:
@@ -228,21 +232,29 @@ def make_storage(
         ) from None
     if heartbeat_interval is not None and grace_period is None:
         grace_period = 2 * heartbeat_interval
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-            callback = None
-            if heartbeat_interval is not None:
-                callback = optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=max_retry)
-            return optuna.storages.RDBStorage(
-                info.url,
-                engine_kwargs={"connect_args": connect_args, "pool_pre_ping": True},
-                heartbeat_interval=heartbeat_interval,
-                grace_period=grace_period if heartbeat_interval is not None else None,
-                heartbeat_stale_trial_callback=callback,
-            )
-    except SQLAlchemyError as exc:
-        cause = str(getattr(exc, "orig", None) or exc).strip().splitlines()
-        raise ValueError(
-            f"storage {info.display!r}: the database cannot hold an Optuna study: {cause[0] if cause else exc}"
-        ) from None
+    # Workers started together on a new database create Optuna's tables at the same moment; all but one then hit
+    # a unique violation in the database catalogue. The tables exist by the next attempt.
+    for attempt in range(_SCHEMA_ATTEMPTS):
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                callback = None
+                if heartbeat_interval is not None:
+                    callback = optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=max_retry)
+                return optuna.storages.RDBStorage(
+                    info.url,
+                    engine_kwargs={"connect_args": connect_args, "pool_pre_ping": True},
+                    heartbeat_interval=heartbeat_interval,
+                    grace_period=grace_period if heartbeat_interval is not None else None,
+                    heartbeat_stale_trial_callback=callback,
+                )
+        except SQLAlchemyError as exc:
+            cause = str(getattr(exc, "orig", None) or exc).strip().splitlines()
+            racing = isinstance(exc, IntegrityError) or "duplicate key" in str(exc)
+            if racing and attempt + 1 < _SCHEMA_ATTEMPTS:
+                time.sleep(0.5 * (attempt + 1))
+                continue
+            raise ValueError(
+                f"storage {info.display!r}: the database cannot hold an Optuna study: {cause[0] if cause else exc}"
+            ) from None
+    raise AssertionError("unreachable: the last attempt returns or raises")
