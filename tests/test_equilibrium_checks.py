@@ -361,8 +361,8 @@ def _assert_passes(result: EquilibriumResult) -> None:
     )
 
 
-# B6 DRACO2-CUR, seed 0, measured since per-module gradient clipping and psi's centred start: slope 1.037,
-# eps_rel 0.062 (0.058 without the curiosity error baseline); seeds 1 and 2: 0.944 / 0.023 and 0.991 / 0.005.
+# B6 DRACO2-CUR with per-module gradient clipping, measured on seed 0: slope 1.037, eps_rel 0.062 (0.058 without
+# the curiosity error baseline, 0.020 without clipping); seeds 1 and 2: 0.944 / 0.023 and 0.991 / 0.005.
 _B6_CUR = pytest.mark.xfail(strict=False, reason="B6 DRACO2-CUR seed 0 overbids: eps_rel 0.062 > 0.05")
 
 

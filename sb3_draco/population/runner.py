@@ -18,8 +18,8 @@ import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 
-from sb3_draco.draco2 import DRACO2
 from sb3_draco.envs.bidders import make_bidder
 from sb3_draco.envs.lockstep import LockstepGame, LockstepStep
 from sb3_draco.population.hub import LockstepHub
@@ -403,8 +403,9 @@ class PopulationRunner:
                 rows.curiosity_stats[ls.name] = self._curiosity_stats(model)
             remaining = (self.steps - start) * env.num_envs
             extra: dict[str, Any] = {}
-            if isinstance(model, DRACO2):
-                # train.csv gets DRACO2's statistics about every 64 engine steps, whatever its rollout length.
+            if isinstance(model, OnPolicyAlgorithm):
+                # train.csv gets every on-policy learner's statistics about every 64 engine steps, whatever its
+                # rollout length (SB3's log_interval counts rollouts).
                 extra["log_interval"] = max(1, 64 // model.n_steps)
             hub.attach(
                 index,
