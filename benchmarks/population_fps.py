@@ -18,7 +18,7 @@ first rollouts, which include torch's warm-up, are). The projection is the time 
 For scale: the authors' code takes 1-2 s per step of one game here, about six weeks for 1,000,000 steps
 (``auction-theory-anchors.md`` §3.1). The target line is HETERO at >= 0.4x all-A2C.
 
-Run: ``python benchmarks/population_fps.py [--steps 400] [--n-games 64 256] [--repeats 2]``.
+Run: ``python benchmarks/population_fps.py [--steps 400] [--n-games 64 256] [--repeats 2] [--kinds hetero ...]``.
 """
 
 from __future__ import annotations
@@ -68,8 +68,9 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=400, help="engine steps per measurement")
     parser.add_argument("--n-games", type=int, nargs="+", default=[64, 256])
     parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--kinds", nargs="+", choices=KINDS, default=list(KINDS), help="populations to time")
     args = parser.parse_args()
-    kinds = KINDS
+    kinds = tuple(dict.fromkeys([*args.kinds, "all-a2c"]))  # all-A2C is the reference of every ratio
     print(f"cores available: {available_cores()} (default torch threads)", flush=True)
     results: dict[tuple[str, int], list[float]] = {}
     for rep in range(args.repeats):

@@ -229,3 +229,21 @@ def test_psi_starts_at_the_centre_of_the_action_box() -> None:
     with th.no_grad():
         mean = model.fsp_mixer.psi(th.zeros(4, 3))
     th.testing.assert_close(mean, th.full((4, 2), 0.5), atol=0.02, rtol=0.0)
+
+
+# --- features of the successors ------------------------------------------------------------------------------
+@pytest.mark.parametrize("batch_size", [None, 7])
+def test_successor_features_taken_from_the_batch_equal_a_second_pass(batch_size: int | None) -> None:
+    """A row's ``phi(S_{t+1})`` read from the batch row that holds ``S_{t+1}`` is the pass over
+    ``next_observations`` itself: also at game ends (8-step games, 12-step rollouts) and the rollout's end."""
+    model = DRACO2("MlpPolicy", _venv(3), variant="cur", **_small(n_steps=12, batch_size=batch_size))
+    model.learn(36)
+    assert model.rollout_buffer.episode_ends.any()
+    n_taken = 0
+    with th.no_grad():
+        for data in model.rollout_buffer.get(batch_size):
+            phi = model.phi(data.observations)
+            expected = model.curiosity.features(data.next_observations)
+            th.testing.assert_close(model._batch_next_features(phi, data), expected)
+            n_taken += int((data.next_in_batch >= 0).sum())
+    assert n_taken > 0

@@ -125,8 +125,11 @@ class FSPMixer:
                 learn_std=learn_psi_std,
                 mean_init=psi_mean_init,
             )
+        # Adam as one fused kernel per step: psi is small, so stepping it tensor by tensor costs more.
         self.psi_optimizer = psi_optimizer_class(
-            self.psi.parameters(), lr=psi_learning_rate, **(psi_optimizer_kwargs or {})
+            self.psi.parameters(),
+            lr=psi_learning_rate,
+            **(psi_optimizer_kwargs or ({"fused": True} if psi_optimizer_class is th.optim.Adam else {})),
         )  # type: ignore[call-arg]
         self.save_memory = bool(save_memory)
         if seed is None:

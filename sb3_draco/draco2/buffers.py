@@ -30,6 +30,8 @@ class DracoRolloutBufferSamples(NamedTuple):
     next_observations: th.Tensor
     env_actions: th.Tensor
     payoffs: th.Tensor
+    #: position in this minibatch of the row whose observation is this row's successor, -1 if none is
+    next_in_batch: th.Tensor
 
 
 class DracoRolloutBuffer(RolloutBuffer):
@@ -47,6 +49,9 @@ class DracoRolloutBuffer(RolloutBuffer):
     * ``extrinsic``: ``info["extrinsic_reward"]`` where one arrived, NaN elsewhere.
     * ``episode_ends`` (terminated or truncated) and ``terminated`` (a true terminal state).
     * ``br_mask``: True where :math:`\\zeta` was played, False where the FSP behaviour strategy :math:`\\psi` was.
+
+    A minibatch also tells, for each row, which of its rows holds the successor observation (``next_in_batch``),
+    so that the features of ``S_{t+1}`` can be taken from those of ``S_t`` rather than computed again.
 
     ``actions`` holds the played action as the actor's log-probability sees it: the unclipped sample of
     :math:`\\zeta`, or the sample of :math:`\\psi`. ``rewards`` holds the reward the critic learns from (SHT:
@@ -190,6 +195,12 @@ class DracoRolloutBuffer(RolloutBuffer):
                 "scaled_payoffs",
             ):
                 self.__dict__[name] = self.swap_and_flatten(self.__dict__[name])
+            # Flat (env-major) index of the row holding each row's successor observation; -1 at game ends
+            # and at the last step, whose successor is only in next_observations.
+            n = self.buffer_size
+            following = np.arange(self.buffer_size * self.n_envs) + 1
+            inside = (np.arange(n) < n - 1)[:, None] & ~self.episode_ends.astype(bool)
+            self._successor = np.where(inside.T.reshape(-1), following, -1)
             self.generator_ready = True
         if batch_size is None:
             batch_size = self.buffer_size * self.n_envs
@@ -211,5 +222,12 @@ class DracoRolloutBuffer(RolloutBuffer):
             self.next_observations[batch_inds],
             self.env_actions[batch_inds],
             self.scaled_payoffs[batch_inds].flatten(),
+            self._positions_in_batch(batch_inds),
         )
         return DracoRolloutBufferSamples(*tuple(map(self.to_torch, data)))
+
+    def _positions_in_batch(self, batch_inds: np.ndarray) -> np.ndarray:
+        position = np.full(self.buffer_size * self.n_envs, -1, dtype=np.int64)
+        position[batch_inds] = np.arange(batch_inds.size)
+        successor = self._successor[batch_inds]
+        return np.where(successor >= 0, position[np.maximum(successor, 0)], -1)

@@ -24,7 +24,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.policies import ActorCriticPolicy, BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule, TensorDict
-from stable_baselines3.common.utils import explained_variance, obs_as_tensor
+from stable_baselines3.common.utils import explained_variance
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from torch import nn
 from torch.nn import functional as F
@@ -35,7 +35,7 @@ from sb3_draco.common.curiosity import CuriosityModule
 from sb3_draco.common.fsp import FSP_CORRECTIONS, FSPMixer, FSPModule, correct_advantages, make_eta_schedule
 from sb3_draco.common.nan_guard import check_finite, check_finite_losses, check_vec_step
 from sb3_draco.common.sequence_buffer import ActionEncoder
-from sb3_draco.draco2.buffers import DracoRolloutBuffer
+from sb3_draco.draco2.buffers import DracoRolloutBuffer, DracoRolloutBufferSamples
 from sb3_draco.draco2.checks import (
     apply_preset,
     check_budget,
@@ -289,6 +289,10 @@ class DRACO2(OnPolicyAlgorithm):
                 f"{n_steps * self.n_envs}, got {batch_size}"
             )
         check_net_arch(self.policy_kwargs.get("net_arch"))
+        if self.policy_kwargs.get("optimizer_class", th.optim.Adam) is th.optim.Adam:
+            # SB3's Adam (eps 1e-5) as one fused kernel: stepping tensor by tensor is a large share of an update
+            # of these small networks on the CPU.
+            self.policy_kwargs = {"optimizer_kwargs": {"eps": 1e-5, "fused": True}, **self.policy_kwargs}
         self.variant = variant
         self.batch_size = batch_size
         self.n_epochs = n_epochs
@@ -361,7 +365,9 @@ class DRACO2(OnPolicyAlgorithm):
             ).to(self.device)
             # The shared extractor is stepped once, by the policy optimiser, with the joint gradient.
             head_params = [p for p in self.curiosity.parameters() if id(p) not in policy_params]
-            self.curiosity_optimizer = th.optim.Adam(head_params, lr=self.curiosity_learning_rate, eps=1e-5)
+            self.curiosity_optimizer = th.optim.Adam(
+                head_params, lr=self.curiosity_learning_rate, eps=1e-5, fused=True
+            )
 
         self.credit_assigner: AttentionCreditAssigner | None = None
         self.credit_optimizer: th.optim.Optimizer | None = None
@@ -372,7 +378,7 @@ class DRACO2(OnPolicyAlgorithm):
                 features_dim, nu=self.nu, action_dim=action_dim, **credit_kwargs
             ).to(self.device)
             self.credit_optimizer = th.optim.Adam(
-                self.credit_assigner.parameters(), lr=self.credit_learning_rate
+                self.credit_assigner.parameters(), lr=self.credit_learning_rate, fused=True
             )
             self.credit_replay = CreditReplay(self.credit_buffer_size, self.nu, obs_shape, action_dim).to(
                 self.device
@@ -594,18 +600,19 @@ class DRACO2(OnPolicyAlgorithm):
         low_t = th.as_tensor(low, device=self.device).reshape(1, -1)
         high_t = th.as_tensor(high, device=self.device).reshape(1, -1)
         n_envs = env.num_envs
+        # phi of every step as the actor computed it, for the curiosity model and the credit assigner.
+        phi_steps: list[th.Tensor] | None = [] if self.curiosity is not None else None
 
         while n_steps < n_rollout_steps:
             with th.no_grad():
-                obs_tensor = obs_as_tensor(self._last_obs, self.device)  # type: ignore[arg-type]
-                zeta, values, log_probs = self.policy(obs_tensor)
+                obs_tensor = self._tensor(self._last_obs)  # a Box observation (checked at construction)
+                zeta, values, log_probs, phi = self._act(obs_tensor)
+                if phi_steps is not None:
+                    phi_steps.append(phi)
                 zeta = zeta.reshape(n_envs, -1)
                 zeta_env = th.maximum(th.minimum(zeta, high_t), low_t)
                 if self.fsp_mixer is not None:
-                    flat_obs = (
-                        obs_tensor if isinstance(obs_tensor, th.Tensor) else self._tensor(self._last_obs)
-                    )
-                    choice = self.fsp_mixer.choose_torch(flat_obs, zeta)
+                    choice = self.fsp_mixer.choose_torch(obs_tensor, zeta)
                     played = choice.played
                     is_br = choice.is_best_response.cpu().numpy()
                 else:
@@ -661,13 +668,30 @@ class DRACO2(OnPolicyAlgorithm):
             self._last_obs = new_obs  # type: ignore[assignment]
             self._last_episode_starts = dones
 
-        self._process_rollout(rollout_buffer)
+        self._process_rollout(rollout_buffer, None if phi_steps is None else th.cat(phi_steps))
         callback.update_locals(locals())
         callback.on_rollout_end()
         return True
 
-    def _process_rollout(self, buffer: DracoRolloutBuffer) -> None:
-        """Learning rewards, average reward, differential advantages and the FSP side of one rollout."""
+    def _act(self, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+        """The policy's forward pass (sampled action, value, log-probability) that also returns ``phi(obs)``."""
+        policy = self.policy
+        if not policy.share_features_extractor:
+            actions, values, log_probs = policy(obs)
+            return actions, values, log_probs, self.phi(obs)
+        features = policy.extract_features(obs)
+        assert isinstance(features, th.Tensor)
+        latent_pi, latent_vf = policy.mlp_extractor(features)
+        distribution = policy._get_action_dist_from_latent(latent_pi)
+        actions = distribution.get_actions()
+        return actions, policy.value_net(latent_vf), distribution.log_prob(actions), features
+
+    def _process_rollout(self, buffer: DracoRolloutBuffer, phi: th.Tensor | None = None) -> None:
+        """Learning rewards, average reward, differential advantages and the FSP side of one rollout.
+
+        :param buffer: the full rollout
+        :param phi: ``(n_steps * n_envs, D)`` features of its observations, step-major (None: computed here)
+        """
         n_steps, n_envs = buffer.buffer_size, buffer.n_envs
         payoffs = buffer.payoffs.astype(np.float64)
         if self.normalize_payoff:
@@ -684,13 +708,14 @@ class DRACO2(OnPolicyAlgorithm):
         stats: dict[str, float] = {"n_extrinsic": float(has_signal.sum())}
 
         if self.curiosity is not None:
-            obs = self._tensor(buffer.observations.reshape(n_steps * n_envs, *buffer.obs_shape))
             env_actions = th.as_tensor(buffer.env_actions.reshape(n_steps * n_envs, -1), device=self.device)
             u = th.as_tensor(scaled.reshape(-1), dtype=th.float32, device=self.device)
             with th.no_grad():
                 self.curiosity.eval()
-                # phi of the rollout once, for the curiosity model and the credit assigner alike.
-                phi = self.curiosity.features(obs)
+                if phi is None:
+                    phi = self.curiosity.features(
+                        buffer.observations.reshape(n_steps * n_envs, *buffer.obs_shape)
+                    )
                 losses = self.curiosity.losses_from_features(
                     phi, self._next_features(buffer, phi), env_actions, u
                 )
@@ -986,11 +1011,9 @@ class DRACO2(OnPolicyAlgorithm):
                 loss = policy_loss - self.ent_coef * entropy_mean + self.vf_coef * value_loss
                 named: dict[str, th.Tensor] = {"policy_loss": policy_loss, "value_loss": value_loss}
                 if self.curiosity is not None:
+                    phi = phi if self.curiosity.train_features else phi.detach()
                     c_losses = self.curiosity.losses_from_features(
-                        phi if self.curiosity.train_features else phi.detach(),
-                        self.curiosity.features(data.next_observations),
-                        data.env_actions,
-                        data.payoffs,
+                        phi, self._batch_next_features(phi, data), data.env_actions, data.payoffs
                     )
                     forward_loss, inverse_loss = c_losses.forward.mean(), c_losses.inverse.mean()
                     # The paper's objective: maximise E[sum r_i] - L_i - L_f.
@@ -1040,6 +1063,16 @@ class DRACO2(OnPolicyAlgorithm):
         latent_pi, latent_vf = policy.mlp_extractor(features)
         distribution = policy._get_action_dist_from_latent(latent_pi)
         return policy.value_net(latent_vf), distribution.log_prob(actions), distribution.entropy(), features
+
+    def _batch_next_features(self, phi: th.Tensor, data: DracoRolloutBufferSamples) -> th.Tensor:
+        """``phi(S_{t+1})`` of a minibatch: the features of the row that holds the successor where the batch has
+        it (the same value and gradient as a second pass), a pass over the true successors elsewhere."""
+        assert self.curiosity is not None
+        following = phi[data.next_in_batch.clamp_min(0)]
+        missing = th.nonzero(data.next_in_batch < 0).squeeze(1)
+        if missing.numel() == 0:
+            return following
+        return following.index_put((missing,), self.curiosity.features(data.next_observations[missing]))
 
     def _stored_action_log_probs(self) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
         """The rollout's observations and stored actions as flat tensors, and ``log pi`` of those actions under
