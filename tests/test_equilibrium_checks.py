@@ -381,10 +381,10 @@ def test_learner_reaches_the_equilibrium(check: str, algo: str) -> None:
 
 # B9 with the calibrated settings, 200k steps, seed 0 (docs/equilibrium.md, "B9"): PPO, DRACO2-SHT and -CUR
 # pass (DRACO2 with its opt-in clipped surrogate, clip_range, and CUR with the curiosity error baseline). DRA
-# joins too often: its learned credit multipliers weight the payoffs of joined auctions up (with uniform credit,
-# credit_learning_rate=0, the same run passes at 0.631; docs/equilibrium.md, "B9").
+# joins too often: its learned credit multipliers count a won auction 3.13 times and an entry cost 0.72 times,
+# a game whose cutoff is 0.530 (with uniform credit, credit_learning_rate=0, the same run passes at 0.631).
 B9_MEASURED_FAILURES = {
-    "draco2-dra": "join threshold 0.509, eps_rel 0.101 (target 0.666 +- 0.05): the learned credit multipliers",
+    "draco2-dra": "join threshold 0.514, eps_rel 0.089 (target 0.666 +- 0.05): the learned credit multipliers",
 }
 
 
