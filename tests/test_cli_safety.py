@@ -287,3 +287,28 @@ def test_the_demo_writes_plots_and_a_report_and_says_what_to_run_next(tmp_path: 
         and "reference: scripted" in report
     )
     assert any((out / "plots").glob("*.png"))
+
+
+def test_tune_remembers_an_interrupt_that_a_library_swallowed() -> None:
+    """Ctrl-C raises KeyboardInterrupt and is remembered: the next training step of a trial raises it again."""
+    import os
+
+    from sb3_draco.tuning.cli import _remember_interrupts
+    from sb3_draco.tuning.objective import STOP_REQUESTED, TrialEvalCallback, TuneSettings
+
+    previous = signal.getsignal(signal.SIGINT)
+    restore = _remember_interrupts()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1.0)
+        assert STOP_REQUESTED.is_set()
+        callback = TrialEvalCallback(
+            None, TuneSettings(scenario="fp-hetero-payoff", algo="draco2-dra", steps=1000)
+        )
+        with pytest.raises(KeyboardInterrupt):
+            callback._on_step()
+    finally:
+        restore()
+        STOP_REQUESTED.clear()
+    assert signal.getsignal(signal.SIGINT) is previous

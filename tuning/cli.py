@@ -11,7 +11,10 @@ import argparse
 import json
 import logging
 import os
+import signal
 import sys
+import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -165,6 +168,7 @@ def run_tune(args: argparse.Namespace) -> int:
     except ImportError:
         return _error("Optuna is not installed: pip install 'sb3-draco[tune]'")
     shown: dict[str, str] = {}
+    restore = _remember_interrupts()
     try:
         return _run(args, shown)
     except KeyboardInterrupt:
@@ -177,6 +181,36 @@ def run_tune(args: argparse.Namespace) -> int:
         return 130
     except (ValueError, OSError) as exc:
         return _error(str(exc))
+    finally:
+        restore()
+
+
+def _remember_interrupts() -> Callable[[], None]:
+    """Make Ctrl-C set :data:`~sb3_draco.tuning.objective.STOP_REQUESTED` as well as raise
+    ``KeyboardInterrupt``, so that an interrupt a library swallows still stops the trial at its next training
+    step. Only in the main thread and where Python's own handler is installed (an ignored SIGINT stays ignored).
+
+    :return: undoes it
+    """
+    from sb3_draco.tuning.objective import STOP_REQUESTED
+
+    STOP_REQUESTED.clear()
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+    previous = signal.getsignal(signal.SIGINT)
+    if previous is not signal.default_int_handler:
+        return lambda: None
+
+    def on_interrupt(signum: int, frame: Any) -> None:
+        STOP_REQUESTED.set()
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, on_interrupt)
+
+    def restore() -> None:
+        signal.signal(signal.SIGINT, previous)
+
+    return restore
 
 
 def _run(args: argparse.Namespace, shown: dict[str, str]) -> int:

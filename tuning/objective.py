@@ -19,6 +19,7 @@ import platform
 import re
 import socket
 import sys
+import threading
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
@@ -192,6 +193,12 @@ def package_versions() -> dict[str, str]:
     }
 
 
+#: Set when the user interrupted the ``tune`` command. A library may turn the ``KeyboardInterrupt`` into an error
+#: it handles itself (SQLite reports an interrupted query as an error, which a storage may retry), so training
+#: raises it again at its next step.
+STOP_REQUESTED = threading.Event()
+
+
 class TrialEvalCallback(BaseCallback):
     """
     Evaluate every ``eval_every`` steps, report to the trial and stop training when it should be pruned.
@@ -236,6 +243,8 @@ class TrialEvalCallback(BaseCallback):
         return result
 
     def _on_step(self) -> bool:
+        if STOP_REQUESTED.is_set():
+            raise KeyboardInterrupt
         while self._next < len(self._points) and self.num_timesteps >= self._points[self._next]:
             step = self._points[self._next]
             self._next += 1
