@@ -129,6 +129,31 @@ def test_padding_side_and_content_do_not_matter(trained_assigner) -> None:
     assert np.all(out_l[:, : NU - n].numpy() == 0.0)
 
 
+@pytest.mark.parametrize("attention", ["additive", "dot"])
+@pytest.mark.parametrize("signal_query", ["learned", "decoder"])
+def test_weights_equal_the_last_attention_row_of_the_full_model(attention: str, signal_query: str) -> None:
+    """``weights`` and ``credit_multipliers`` run only what the r_e output needs; that is the last attention row
+    of the whole model, for padded windows on either side, with actions."""
+    th.manual_seed(3)
+    assigner = AttentionCreditAssigner(5, nu=6, hidden_dim=16, action_dim=2, attention=attention)
+    assigner.signal_query = signal_query
+    with th.no_grad():  # a fresh assigner is uniform: move the scores off zero first
+        for p in assigner.parameters():
+            p.add_(0.3 * th.randn_like(p))
+    feats, pays, acts = th.randn(9, 6, 5), th.randn(9, 6), th.randn(9, 6, 2)
+    mask = th.ones(9, 6, dtype=th.bool)
+    mask[1, :2] = False  # padding before
+    mask[2, 4:] = False  # padding after
+    mask[3, :5] = False  # one valid step
+    with th.no_grad():
+        full = assigner(feats, pays, acts, mask)[1][:, -1, :]
+        weights = assigner.weights(feats, pays, acts, mask)
+        multipliers = assigner.credit_multipliers(feats, pays, acts, mask)
+    assert float(full[0].std()) > 1e-3  # not uniform
+    th.testing.assert_close(weights, full, rtol=1e-5, atol=1e-7)
+    th.testing.assert_close(multipliers, full * mask.sum(dim=1, keepdim=True), rtol=1e-5, atol=1e-6)
+
+
 def test_no_signal_changes_nothing() -> None:
     rng = np.random.default_rng(2)
     assigner = AttentionCreditAssigner(3, nu=4, hidden_dim=8)

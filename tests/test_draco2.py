@@ -19,7 +19,8 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from sb3_draco import DRACO2
 from sb3_draco.common.nan_guard import NonFiniteError
-from sb3_draco.draco2.draco2 import RunningScale, credit_window_ends, credit_windows
+from sb3_draco.draco2.credit import credit_window_ends, credit_windows
+from sb3_draco.draco2.draco2 import RunningScale
 
 GAME_LENGTH = 8
 NU = 4  # history length of the test observations

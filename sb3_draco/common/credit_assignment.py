@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 import torch as th
@@ -39,6 +39,18 @@ __all__ = ["AttentionCreditAssigner", "CreditAssignmentReward"]
 AttentionKind = Literal["additive", "dot"]
 ValueSource = Literal["input", "encoder"]
 SignalQuery = Literal["learned", "decoder"]
+
+
+class _Encoded(NamedTuple):
+    """The encoder's side of a batch of windows, valid steps first (see ``AttentionCreditAssigner._encode``)."""
+
+    embedded: th.Tensor  # (B, nu, H) per-step embeddings m_k
+    encoded: th.Tensor  # (B, nu, H) encoder outputs e_k
+    u_orig: th.Tensor  # (B, nu) normalised payoffs, caller's positions, 0 on padding
+    u: th.Tensor  # (B, nu) the same, valid steps first
+    inv: th.Tensor  # (B, nu) caller's position -> position in this frame
+    left_valid: th.Tensor  # (B, nu) bool, valid in this frame
+    n_valid: th.Tensor  # (B,)
 
 
 class AttentionCreditAssigner(nn.Module):
@@ -192,27 +204,19 @@ class AttentionCreditAssigner(nn.Module):
         return feats, pay, act, valid
 
     # --- model --------------------------------------------------------------------------------------------
-    def _run(
-        self, feats: th.Tensor, pay: th.Tensor, act: th.Tensor | None, valid: th.Tensor
-    ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
-        """
-        :return: outputs ``(B, nu + 1)`` (output ``p < nu`` predicts the payoff at position ``p``, the last one
-            ``r_e``; 0 on padding), attention ``(B, nu + 1, nu)`` (same rows; padding rows 0), normalised payoffs
-            ``(B, nu)``, all in the caller's positions.
-        """
-        batch, length = pay.shape
+    def _encode(self, feats: th.Tensor, pay: th.Tensor, act: th.Tensor | None, valid: th.Tensor) -> _Encoded:
+        """The encoder's side of a window, in a frame where the valid steps come first. Both GRUs are causal,
+        so a window of n steps then gives exactly the keys and values of the first n steps of a longer window;
+        with the learned r_e query, a partial window's credit is the full-window credit restricted to its
+        steps, renormalised."""
+        length = pay.shape[1]
         n_valid = valid.sum(dim=1)
         first_valid = valid.to(th.int64).argmax(dim=1)
         positions = th.arange(length, device=pay.device).unsqueeze(0)
         contiguous = (positions >= first_valid[:, None]) & (positions < (first_valid + n_valid)[:, None])
         if not bool((contiguous == valid).all()):
             raise ValueError("mask must mark one contiguous run of valid steps per window")
-        # Work in a frame where the valid steps come first. Both GRUs are causal, so a window of n steps then
-        # gives exactly the keys and values of the first n steps of a longer window; with the learned r_e
-        # query, a partial window's credit is the full-window credit restricted to its steps, renormalised.
         perm = (first_valid[:, None] + positions) % length
-        inv = (positions - first_valid[:, None]) % length
-        left_valid = positions < n_valid[:, None]
         u_orig = th.where(valid, pay / self.payoff_moments.abs_scale(), th.zeros_like(pay))
         u = th.gather(u_orig, 1, perm)
         parts = [th.gather(feats, 1, perm[..., None].expand_as(feats))]
@@ -222,6 +226,47 @@ class AttentionCreditAssigner(nn.Module):
             parts.append(th.gather(act, 1, perm[..., None].expand_as(act)))
         embedded = self.embed(th.cat(parts, dim=-1))
         encoded, _ = self.encoder(embedded)
+        return _Encoded(
+            embedded=embedded,
+            encoded=encoded,
+            u_orig=u_orig,
+            u=u,
+            inv=(positions - first_valid[:, None]) % length,
+            left_valid=positions < n_valid[:, None],
+            n_valid=n_valid,
+        )
+
+    def _scores(self, queries: th.Tensor, keys: th.Tensor) -> th.Tensor:
+        """Attention scores ``(B, Q, nu)`` of queries ``(B, Q, H)`` over keys ``(B, nu, H)``."""
+        if self.attention == "additive":
+            return self.score(th.tanh(queries.unsqueeze(2) + keys.unsqueeze(1))).squeeze(-1)
+        return queries @ keys.transpose(1, 2) / math.sqrt(self.hidden_dim)
+
+    def _signal_attention(
+        self, feats: th.Tensor, pay: th.Tensor, act: th.Tensor | None, valid: th.Tensor
+    ) -> th.Tensor:
+        """The attention of the ``r_e`` output alone, ``(B, nu)`` in the caller's positions: the last row of
+        :meth:`_run`'s attention. With the learned ``r_e`` query it depends on the keys only, so the decoder and
+        the payoff outputs are not run."""
+        if self.signal_query != "learned":
+            return self._run(feats, pay, act, valid)[1][:, -1, :]
+        enc = self._encode(feats, pay, act, valid)
+        query = self.query(self.signal_query_vector).expand(pay.shape[0], 1, -1)
+        scores = self._scores(query, self.key(enc.encoded)).squeeze(1)
+        attention = th.softmax(scores.masked_fill(~enc.left_valid, float("-inf")), dim=-1)
+        return th.gather(attention, 1, enc.inv)
+
+    def _run(
+        self, feats: th.Tensor, pay: th.Tensor, act: th.Tensor | None, valid: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """
+        :return: outputs ``(B, nu + 1)`` (output ``p < nu`` predicts the payoff at position ``p``, the last one
+            ``r_e``; 0 on padding), attention ``(B, nu + 1, nu)`` (same rows; padding rows 0), normalised payoffs
+            ``(B, nu)``, all in the caller's positions.
+        """
+        batch, length = pay.shape
+        enc = self._encode(feats, pay, act, valid)
+        u, inv, n_valid = enc.u, enc.inv, enc.n_valid
         # Decoder input j is target j - 1 (teacher forcing), the learned start token for j = 0. The output at
         # j = n predicts r_e, a different quantity: its input also gets a learned signal token, so that its
         # query can differ from those of the payoff outputs.
@@ -232,17 +277,13 @@ class AttentionCreditAssigner(nn.Module):
         dec_in = dec_in + is_signal * self.signal_token
         h0 = self.decoder_h0.expand(1, batch, -1).contiguous()
         decoded, _ = self.decoder(dec_in, h0)
-        keys = self.key(encoded)
         queries = self.query(decoded)
         if self.signal_query == "learned":
             queries = th.where(is_signal.bool(), self.query(self.signal_query_vector), queries)
-        if self.attention == "additive":
-            scores = self.score(th.tanh(queries.unsqueeze(2) + keys.unsqueeze(1))).squeeze(-1)
-        else:
-            scores = queries @ keys.transpose(1, 2) / math.sqrt(self.hidden_dim)
-        scores = scores.masked_fill(~left_valid.unsqueeze(1), float("-inf"))
+        scores = self._scores(queries, self.key(enc.encoded))
+        scores = scores.masked_fill(~enc.left_valid.unsqueeze(1), float("-inf"))
         attention = th.softmax(scores, dim=-1)
-        values = embedded if self.values == "input" else encoded
+        values = enc.embedded if self.values == "input" else enc.encoded
         context = attention @ values
         out_left = self.head(th.cat([decoded, context], dim=-1)).squeeze(-1)
         # Back to the caller's positions: payoff outputs/rows at inv, the r_e output/row at index n.
@@ -254,7 +295,7 @@ class AttentionCreditAssigner(nn.Module):
         payoff_att = payoff_att * valid.unsqueeze(-1)
         att_all = th.cat([payoff_att, signal_att], dim=1)
         att_all = th.gather(att_all, 2, inv.unsqueeze(1).expand(batch, length + 1, length))
-        return th.cat([payoff_out, signal_out], dim=1), att_all, u_orig
+        return th.cat([payoff_out, signal_out], dim=1), att_all, enc.u_orig
 
     def forward(
         self,
@@ -285,7 +326,7 @@ class AttentionCreditAssigner(nn.Module):
 
         :return: ``(B, nu)``, rows sum to 1, zero on masked steps
         """
-        return self.forward(features, payoffs, actions, mask)[1][:, -1, :]
+        return self._signal_attention(*self._prepare(features, payoffs, actions, mask))
 
     def credit_multipliers(
         self,
@@ -301,7 +342,7 @@ class AttentionCreditAssigner(nn.Module):
         :return: ``(B, nu)``
         """
         feats, pay, act, valid = self._prepare(features, payoffs, actions, mask)
-        attention = self._run(feats, pay, act, valid)[1][:, -1, :]
+        attention = self._signal_attention(feats, pay, act, valid)
         return attention * valid.sum(dim=1, keepdim=True).to(attention.dtype)
 
     @staticmethod

@@ -1,12 +1,24 @@
-"""Credit assignment windows of DRACO2's rollouts and the replay of past signal windows (DRA)."""
+"""Credit assignment of DRACO2's rollouts (DRA): the windows, the replay of past signal windows, and the
+per-step credit multipliers."""
 
 from __future__ import annotations
+
+import math
+from typing import NamedTuple
 
 import numpy as np
 import torch as th
 from torch import nn
 
-__all__ = ["CreditReplay", "credit_window_ends", "credit_windows"]
+from sb3_draco.common.credit_assignment import AttentionCreditAssigner
+from sb3_draco.common.nan_guard import check_finite
+from sb3_draco.common.sequence_buffer import ActionEncoder
+from sb3_draco.draco2.buffers import DracoRolloutBuffer
+
+__all__ = ["CreditReplay", "RolloutCredit", "RolloutCreditResult", "credit_window_ends", "credit_windows"]
+
+#: The last ``nu - 1`` steps of each env, carried from one rollout to the next (see ``RolloutCredit``).
+CreditCarry = dict[str, np.ndarray]
 
 
 class CreditReplay(nn.Module):
@@ -108,3 +120,202 @@ def credit_window_ends(episode_ends: np.ndarray, nu: int) -> tuple[np.ndarray, n
         following = np.where(is_end[t], t, following)
         owner[t] = following
     return is_end, owner
+
+
+class RolloutCreditResult(NamedTuple):
+    """What :meth:`RolloutCredit.multipliers` returns."""
+
+    multipliers: np.ndarray  # (n_steps, n_envs) n_valid * epsilon of every step
+    carry: CreditCarry  # the rollout's last nu - 1 steps, for the next rollout
+    loss: float  # the assigner's last training loss (NaN if no window ended with a signal)
+    attention_entropy: float  # mean entropy of the windows' credit, in nats
+
+
+class RolloutCredit:
+    """
+    Per-step credit multipliers ``n_valid * epsilon`` of a DRACO2 rollout.
+
+    The rollout of each env is cut into windows of at most ``nu`` decisions that end at every game end, at the
+    end of the rollout and every ``nu`` steps before it (:func:`credit_window_ends`). Each step gets the
+    attention weight of its position in the window that contains it, times the number of valid steps, so the
+    multipliers of a window average 1 (1 everywhere under uniform attention). A window also shows the assigner
+    the earlier decisions of the same game (from the previous rollout too, the ``carry``), masked at game
+    boundaries. First, the assigner trains on the windows that end with an extrinsic signal, plus replayed ones.
+
+    It holds references to the model's parts and no state of its own: the carry goes in and out of
+    :meth:`multipliers`, so that the algorithm pickles it with its other running statistics.
+
+    :param assigner: the attention credit assigner
+    :param optimizer: its optimiser
+    :param replay: past signal windows
+    :param extractor: the shared features extractor ``phi``, to featurise carried and replayed observations
+    :param action_encoder: encodes env actions as the assigner's action inputs
+    :param nu: window length
+    """
+
+    def __init__(
+        self,
+        assigner: AttentionCreditAssigner,
+        optimizer: th.optim.Optimizer,
+        replay: CreditReplay,
+        extractor: nn.Module,
+        action_encoder: ActionEncoder,
+        nu: int,
+    ) -> None:
+        self.assigner = assigner
+        self.optimizer = optimizer
+        self.replay = replay
+        self.extractor = extractor
+        self.action_encoder = action_encoder
+        self.nu = nu
+        self.device = assigner.device
+
+    def _tensor(self, array: np.ndarray) -> th.Tensor:
+        return th.as_tensor(np.asarray(array), dtype=th.float32, device=self.device)
+
+    def empty_carry(self, n_envs: int, obs_shape: tuple[int, ...], action_dim: int) -> CreditCarry:
+        """The carry of envs that have no earlier steps."""
+        k = self.nu - 1
+        return {
+            "obs": np.zeros((n_envs, k, *obs_shape), dtype=np.float32),
+            "actions": np.zeros((n_envs, k, action_dim), dtype=np.float32),
+            "payoffs": np.zeros((n_envs, k), dtype=np.float32),
+            "valid": np.zeros((n_envs, k), dtype=bool),
+            "ends": np.zeros((n_envs, k), dtype=np.float32),
+        }
+
+    def multipliers(
+        self,
+        buffer: DracoRolloutBuffer,
+        scaled: np.ndarray,
+        phi_rollout: th.Tensor,
+        carry: CreditCarry | None,
+        n_updates: int,
+        batch_size: int,
+        max_grad_norm: float,
+    ) -> RolloutCreditResult:
+        """
+        :param buffer: the rollout
+        :param scaled: ``(n_steps, n_envs)`` scaled payoffs
+        :param phi_rollout: ``(n_steps, n_envs, D)`` features of the rollout's observations
+        :param carry: the previous rollout's carry (None: the envs just started)
+        :param n_updates: gradient steps of the assigner, if a window ended with a signal
+        :param batch_size: windows per gradient step: the new signal windows plus replayed ones
+        :param max_grad_norm: gradient clipping of the assigner
+        """
+        n_steps, n_envs, nu = buffer.buffer_size, buffer.n_envs, self.nu
+        obs_shape = buffer.obs_shape
+        if carry is None or carry["obs"].shape[0] != n_envs:
+            carry = self.empty_carry(n_envs, obs_shape, buffer.action_dim)
+        encoded = self.action_encoder.encode(buffer.env_actions.reshape(n_steps * n_envs, -1)).numpy()
+        # Env-major timelines of length L = (nu - 1) + n_steps.
+        obs_line = np.concatenate([carry["obs"], buffer.observations.swapaxes(0, 1)], axis=1)
+        act_line = np.concatenate(
+            [carry["actions"], encoded.reshape(n_steps, n_envs, -1).swapaxes(0, 1)], axis=1
+        )
+        pay_line = np.concatenate([carry["payoffs"], scaled.astype(np.float32).T], axis=1)
+        valid_line = np.concatenate([carry["valid"], np.ones((n_envs, n_steps), dtype=bool)], axis=1)
+        ends_line = np.concatenate([carry["ends"], buffer.episode_ends.T], axis=1)
+        length = obs_line.shape[1]
+        window, mask = credit_windows(valid_line, ends_line, n_steps, nu)
+        is_end, owner = credit_window_ends(buffer.episode_ends, nu)
+        end_t, end_e = np.nonzero(is_end)  # time-major order
+        # Timeline positions of each selected window: (R, nu), and its env.
+        positions = window[end_t]
+        # The rollout's own steps come featurised; the carried steps of the previous rollout that some window
+        # reaches are featurised again, with the current extractor (the others stay 0 and are never read).
+        first = int(positions.min())
+        phi_carry = phi_rollout.new_zeros((n_envs, nu - 1, phi_rollout.shape[-1]))
+        if first < nu - 1:
+            with th.no_grad():
+                reached = self._tensor(carry["obs"][:, first:].reshape(-1, *obs_shape))
+                phi_carry[:, first:] = self.extractor(reached).reshape(n_envs, nu - 1 - first, -1)
+        phi = th.cat([phi_carry, phi_rollout.transpose(0, 1)], dim=1)
+        env_t = th.as_tensor(end_e, device=self.device)[:, None]
+        feats = phi[env_t, th.as_tensor(positions, device=self.device)]  # (R, nu, D)
+        acts = self._tensor(act_line[end_e[:, None], positions])
+        pays = self._tensor(pay_line[end_e[:, None], positions])
+        masks = th.as_tensor(mask[end_e, end_t], device=self.device)
+
+        extrinsic = buffer.extrinsic[end_t, end_e]
+        signal = ~np.isnan(extrinsic)
+        loss = math.nan
+        if signal.any():
+            rows = th.as_tensor(np.flatnonzero(signal), device=self.device)
+            obs_windows = th.as_tensor(obs_line[end_e[signal][:, None], positions[signal]])
+            loss = self._train(
+                feats[rows],
+                pays[rows],
+                acts[rows],
+                masks[rows],
+                self._tensor(extrinsic[signal]),
+                obs_windows,
+                n_updates=n_updates,
+                batch_size=batch_size,
+                max_grad_norm=max_grad_norm,
+            )
+        self.assigner.eval()
+        with th.no_grad():
+            multipliers = self.assigner.credit_multipliers(feats, pays, acts, masks)
+            epsilon = multipliers / masks.sum(dim=1, keepdim=True)
+            entropy = float(AttentionCreditAssigner.attention_entropy(epsilon).mean())
+        keep = nu - 1
+        next_carry = {
+            "obs": obs_line[:, length - keep :].copy(),
+            "actions": act_line[:, length - keep :].copy(),
+            "payoffs": pay_line[:, length - keep :].copy(),
+            "valid": valid_line[:, length - keep :].copy(),
+            "ends": ends_line[:, length - keep :].copy(),
+        }
+        # Map every step to (its window's row, its position in that window).
+        row_of = np.full((n_steps, n_envs), -1, dtype=np.int64)
+        row_of[end_t, end_e] = np.arange(end_t.size)
+        steps = np.arange(n_steps)[:, None]
+        rows_np = row_of[owner, np.arange(n_envs)[None, :]]
+        pos = nu - 1 - (owner - steps)
+        return RolloutCreditResult(multipliers.cpu().numpy()[rows_np, pos], next_carry, loss, entropy)
+
+    def _train(
+        self,
+        feats: th.Tensor,
+        pays: th.Tensor,
+        acts: th.Tensor,
+        masks: th.Tensor,
+        extrinsic: th.Tensor,
+        obs_windows: th.Tensor,
+        n_updates: int,
+        batch_size: int,
+        max_grad_norm: float,
+    ) -> float:
+        """Train the assigner on new signal windows and replayed ones. :return: the last loss."""
+        replay = self.replay
+        self.assigner.update_statistics(pays.cpu(), extrinsic.cpu(), masks.cpu())
+        n_replay = min(max(batch_size - feats.shape[0], 0), int(replay.size))
+        if n_replay > 0:
+            # Re-featurise the replayed windows once per rollout with the current shared extractor.
+            idx = th.randint(0, int(replay.size), (n_replay,), device=self.device)
+            r_obs = replay.observations[idx]
+            with th.no_grad():
+                r_feats = self.extractor(r_obs.reshape(-1, *r_obs.shape[2:])).reshape(n_replay, self.nu, -1)
+            feats = th.cat([feats, r_feats])
+            pays = th.cat([pays, replay.payoffs[idx]])
+            acts = th.cat([acts, replay.actions[idx]])
+            masks = th.cat([masks, replay.mask[idx]])
+            extrinsic_all = th.cat([extrinsic, replay.extrinsic[idx]])
+        else:
+            extrinsic_all = extrinsic
+        loss = self.assigner.train_on_signal(
+            feats,
+            pays,
+            extrinsic_all,
+            self.optimizer,
+            n_updates=n_updates,
+            actions=acts,
+            mask=masks,
+            update_stats=False,
+            max_grad_norm=max_grad_norm,
+        )
+        n_new = extrinsic.shape[0]
+        replay.add(obs_windows.to(self.device), acts[:n_new], pays[:n_new], masks[:n_new], extrinsic)
+        check_finite(loss, "loss credit_loss (attention credit assigner)")
+        return loss

@@ -43,7 +43,7 @@ from sb3_draco.draco2.checks import (
     check_number,
     validate_hyperparameters,
 )
-from sb3_draco.draco2.credit import CreditReplay, credit_window_ends, credit_windows
+from sb3_draco.draco2.credit import CreditReplay, RolloutCredit
 from sb3_draco.draco2.losses import RunningScale, clipped_surrogate_loss
 from sb3_draco.draco2.policies import DracoPolicy, MlpPolicy
 from sb3_draco.draco2.saving import check_saved_model
@@ -53,8 +53,6 @@ __all__ = [
     "VARIANTS",
     "RunningScale",
     "clipped_surrogate_loss",
-    "credit_window_ends",
-    "credit_windows",
 ]
 
 SelfDRACO2 = TypeVar("SelfDRACO2", bound="DRACO2")
@@ -372,6 +370,7 @@ class DRACO2(OnPolicyAlgorithm):
         self.credit_assigner: AttentionCreditAssigner | None = None
         self.credit_optimizer: th.optim.Optimizer | None = None
         self.credit_replay: CreditReplay | None = None
+        self.rollout_credit: RolloutCredit | None = None
         if self.variant == "dra":
             credit_kwargs = {"hidden_dim": 64, **self.credit_kwargs}
             self.credit_assigner = AttentionCreditAssigner(
@@ -382,6 +381,14 @@ class DRACO2(OnPolicyAlgorithm):
             )
             self.credit_replay = CreditReplay(self.credit_buffer_size, self.nu, obs_shape, action_dim).to(
                 self.device
+            )
+            self.rollout_credit = RolloutCredit(
+                self.credit_assigner,
+                self.credit_optimizer,
+                self.credit_replay,
+                self.phi,
+                self.action_encoder,
+                self.nu,
             )
 
         self.fsp_mixer: FSPMixer | None = None
@@ -472,7 +479,7 @@ class DRACO2(OnPolicyAlgorithm):
 
     def _excluded_save_params(self) -> list[str]:
         # The modules above are saved through their state dicts; these are rebuilt by ``_setup_model``.
-        excluded = ["phi", "fsp_mixer", "action_encoder", "_clip_groups", "_saving_light"]
+        excluded = ["phi", "fsp_mixer", "action_encoder", "rollout_credit", "_clip_groups", "_saving_light"]
         if getattr(self, "_saving_light", False):
             excluded.append("credit_replay")  # neither a state dict nor pickled: a light save has none
         return [*super()._excluded_save_params(), *excluded]
@@ -823,27 +830,12 @@ class DRACO2(OnPolicyAlgorithm):
     # ------------------------------------------------------------------------------------------------------
     # Credit assignment (DRA)
     # ------------------------------------------------------------------------------------------------------
-    def _empty_carry(self, n_envs: int, obs_shape: tuple[int, ...], action_dim: int) -> dict[str, np.ndarray]:
-        k = self.nu - 1
-        return {
-            "obs": np.zeros((n_envs, k, *obs_shape), dtype=np.float32),
-            "actions": np.zeros((n_envs, k, action_dim), dtype=np.float32),
-            "payoffs": np.zeros((n_envs, k), dtype=np.float32),
-            "valid": np.zeros((n_envs, k), dtype=bool),
-            "ends": np.zeros((n_envs, k), dtype=np.float32),
-        }
-
     def _credit_multipliers(
         self, buffer: DracoRolloutBuffer, scaled: np.ndarray, stats: dict[str, float], phi_rollout: th.Tensor
     ) -> np.ndarray:
         """
-        Per-step credit multipliers ``n_valid * epsilon``. The rollout of each env is cut into windows of at most
-        ``nu`` decisions that end at every game end, at the end of the rollout and every ``nu`` steps before it
-        (:func:`credit_window_ends`). Each step gets the attention weight of its position in the window that
-        contains it, times the number of valid steps, so the multipliers of a window average 1 (1 everywhere
-        under uniform attention). A window also shows the assigner the earlier decisions of the same game (from
-        the previous rollout too), masked at game boundaries. First, the assigner trains on the windows that
-        end with an extrinsic signal (plus replayed ones).
+        Per-step credit multipliers ``n_valid * epsilon`` of the rollout (:class:`RolloutCredit`), after the
+        assigner trained on the windows that end with an extrinsic signal.
 
         :param buffer: the rollout
         :param scaled: ``(n_steps, n_envs)`` scaled payoffs
@@ -851,116 +843,21 @@ class DRACO2(OnPolicyAlgorithm):
         :param phi_rollout: ``(n_steps, n_envs, D)`` features of the rollout's observations
         :return: ``(n_steps, n_envs)`` multipliers
         """
-        assert self.credit_assigner is not None and self.credit_optimizer is not None
-        assert self.credit_replay is not None
-        n_steps, n_envs, nu = buffer.buffer_size, buffer.n_envs, self.nu
-        obs_shape = buffer.obs_shape
-        action_dim = buffer.action_dim
-        carry = self._credit_carry
-        if carry is None or carry["obs"].shape[0] != n_envs:
-            carry = self._empty_carry(n_envs, obs_shape, action_dim)
-        encoded = self.action_encoder.encode(buffer.env_actions.reshape(n_steps * n_envs, -1)).numpy()
-        # Env-major timelines of length L = (nu - 1) + n_steps.
-        obs_line = np.concatenate([carry["obs"], buffer.observations.swapaxes(0, 1)], axis=1)
-        act_line = np.concatenate(
-            [carry["actions"], encoded.reshape(n_steps, n_envs, -1).swapaxes(0, 1)], axis=1
-        )
-        pay_line = np.concatenate([carry["payoffs"], scaled.astype(np.float32).T], axis=1)
-        valid_line = np.concatenate([carry["valid"], np.ones((n_envs, n_steps), dtype=bool)], axis=1)
-        ends_line = np.concatenate([carry["ends"], buffer.episode_ends.T], axis=1)
-        length = obs_line.shape[1]
-        window, mask = credit_windows(valid_line, ends_line, n_steps, nu)
-        is_end, owner = credit_window_ends(buffer.episode_ends, nu)
-        end_t, end_e = np.nonzero(is_end)  # time-major order
-        # Timeline positions of each selected window: (R, nu), and its env.
-        positions = window[end_t]
-        # The rollout's own steps come featurised; the carried steps of the previous rollout that some window
-        # reaches are featurised again, with the current extractor (the others stay 0 and are never read).
-        first = int(positions.min())
-        phi_carry = phi_rollout.new_zeros((n_envs, nu - 1, phi_rollout.shape[-1]))
-        if first < nu - 1:
-            with th.no_grad():
-                reached = self._tensor(carry["obs"][:, first:].reshape(-1, *obs_shape))
-                phi_carry[:, first:] = self.phi(reached).reshape(n_envs, nu - 1 - first, -1)
-        phi = th.cat([phi_carry, phi_rollout.transpose(0, 1)], dim=1)
-        env_t = th.as_tensor(end_e, device=self.device)[:, None]
-        feats = phi[env_t, th.as_tensor(positions, device=self.device)]  # (R, nu, D)
-        acts = self._tensor(act_line[end_e[:, None], positions])
-        pays = self._tensor(pay_line[end_e[:, None], positions])
-        masks = th.as_tensor(mask[end_e, end_t], device=self.device)
-
-        extrinsic = buffer.extrinsic[end_t, end_e]
-        signal = ~np.isnan(extrinsic)
-        if signal.any():
-            rows = th.as_tensor(np.flatnonzero(signal), device=self.device)
-            obs_windows = th.as_tensor(obs_line[end_e[signal][:, None], positions[signal]])
-            stats["credit_loss"] = self._last_credit_loss = self._train_credit(
-                feats[rows], pays[rows], acts[rows], masks[rows], self._tensor(extrinsic[signal]), obs_windows
-            )
-        self.credit_assigner.eval()
-        with th.no_grad():
-            multipliers = self.credit_assigner.credit_multipliers(feats, pays, acts, masks)
-            epsilon = multipliers / masks.sum(dim=1, keepdim=True)
-            stats["attention_entropy"] = float(AttentionCreditAssigner.attention_entropy(epsilon).mean())
-        keep = nu - 1
-        self._credit_carry = {
-            "obs": obs_line[:, length - keep :].copy(),
-            "actions": act_line[:, length - keep :].copy(),
-            "payoffs": pay_line[:, length - keep :].copy(),
-            "valid": valid_line[:, length - keep :].copy(),
-            "ends": ends_line[:, length - keep :].copy(),
-        }
-        # Map every step to (its window's row, its position in that window).
-        row_of = np.full((n_steps, n_envs), -1, dtype=np.int64)
-        row_of[end_t, end_e] = np.arange(end_t.size)
-        steps = np.arange(n_steps)[:, None]
-        rows_np = row_of[owner, np.arange(n_envs)[None, :]]
-        pos = nu - 1 - (owner - steps)
-        return multipliers.cpu().numpy()[rows_np, pos]
-
-    def _train_credit(
-        self,
-        feats: th.Tensor,
-        pays: th.Tensor,
-        acts: th.Tensor,
-        masks: th.Tensor,
-        extrinsic: th.Tensor,
-        obs_windows: th.Tensor,
-    ) -> float:
-        """Train the assigner on new signal windows and replayed ones. :return: the last loss."""
-        assert self.credit_assigner is not None and self.credit_optimizer is not None
-        assert self.credit_replay is not None
-        replay = self.credit_replay
-        self.credit_assigner.update_statistics(pays.cpu(), extrinsic.cpu(), masks.cpu())
-        n_replay = min(max(self.credit_batch_size - feats.shape[0], 0), int(replay.size))
-        if n_replay > 0:
-            # Re-featurise the replayed windows once per rollout with the current shared extractor.
-            idx = th.randint(0, int(replay.size), (n_replay,), device=self.device)
-            r_obs = replay.observations[idx]
-            with th.no_grad():
-                r_feats = self.phi(r_obs.reshape(-1, *r_obs.shape[2:])).reshape(n_replay, self.nu, -1)
-            feats = th.cat([feats, r_feats])
-            pays = th.cat([pays, replay.payoffs[idx]])
-            acts = th.cat([acts, replay.actions[idx]])
-            masks = th.cat([masks, replay.mask[idx]])
-            extrinsic_all = th.cat([extrinsic, replay.extrinsic[idx]])
-        else:
-            extrinsic_all = extrinsic
-        loss = self.credit_assigner.train_on_signal(
-            feats,
-            pays,
-            extrinsic_all,
-            self.credit_optimizer,
+        assert self.rollout_credit is not None
+        result = self.rollout_credit.multipliers(
+            buffer,
+            scaled,
+            phi_rollout,
+            self._credit_carry,
             n_updates=self.credit_n_updates,
-            actions=acts,
-            mask=masks,
-            update_stats=False,
+            batch_size=self.credit_batch_size,
             max_grad_norm=self.max_grad_norm,
         )
-        n_new = extrinsic.shape[0]
-        replay.add(obs_windows.to(self.device), acts[:n_new], pays[:n_new], masks[:n_new], extrinsic)
-        check_finite(loss, "loss credit_loss (attention credit assigner)")
-        return loss
+        self._credit_carry = result.carry
+        if not math.isnan(result.loss):
+            stats["credit_loss"] = self._last_credit_loss = result.loss
+        stats["attention_entropy"] = result.attention_entropy
+        return result.multipliers
 
     # ------------------------------------------------------------------------------------------------------
     # Training
