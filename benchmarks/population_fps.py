@@ -6,8 +6,8 @@ Measured side by side in one run, alternating, for each ``--n-games``:
   one per seat), default hyperparameters;
 * ``hetero-paper``: the same with ``preset="paper"`` (one update per 64 steps instead of 8);
 * ``hetero-small-cnn``: the defaults with a smaller CNN-highway history extractor (widths 1, 2, 4 with 8
-  filters each, 64 features: 4 k parameters instead of 79 k), which kept the single-seat payoff
-  (``docs/draco2.md``, "Training throughput");
+  filters each, 64 features: 4 k parameters instead of 79 k); it keeps the single-seat and mixed-population
+  payoffs but not those of the SP populations (``docs/benchmarks.md``, "Population");
 * ``hetero-1-thread``: the defaults with torch restricted to one intra-op thread (the learners take turns, so
   with one thread the second core idles; the default gives the learner that holds the turn every core);
 * ``all-A2C``: the same game with six stock SB3 A2C learners.
