@@ -12,7 +12,8 @@ from delayed_reward_env import DelayedRewardEnv, random_delayed_episodes
 from stable_baselines3 import A2C, PPO, SAC, TD3
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
-from sb3_draco.common.credit_assignment import AttentionCreditAssigner, CreditAssignmentReward
+from sb3_draco.common.credit_assignment import AttentionCreditAssigner
+from sb3_draco.common.credit_reward import CreditAssignmentReward
 from sb3_draco.common.curiosity import CuriosityReward
 
 NU, K = 8, 3

@@ -247,3 +247,25 @@ def test_successor_features_taken_from_the_batch_equal_a_second_pass(batch_size:
             th.testing.assert_close(model._batch_next_features(phi, data), expected)
             n_taken += int((data.next_in_batch >= 0).sum())
     assert n_taken > 0
+
+
+# --- one forward pass for acting and evaluating ---------------------------------------------------------------
+@pytest.mark.parametrize("share", [True, False])
+def test_the_shared_forward_pass_is_the_policy_s_own(share: bool) -> None:
+    """``_evaluate_actions`` and ``_act`` give what ``ActorCriticPolicy`` gives, and ``phi(obs)`` besides, with a
+    shared extractor and with separate actor and critic extractors."""
+    model = DRACO2(
+        "MlpPolicy", _venv(2), variant="cur", **_small(policy_kwargs={"share_features_extractor": share})
+    )
+    obs, actions = th.rand(5, 3) * 2 - 1, th.rand(5, 2)
+    with th.no_grad():
+        values, log_prob, entropy, phi = model._evaluate_actions(obs, actions)
+        expected = model.policy.evaluate_actions(obs, actions)
+        th.testing.assert_close(values, expected[0])
+        th.testing.assert_close(log_prob, expected[1])
+        th.testing.assert_close(entropy, expected[2])
+        th.testing.assert_close(phi, model.phi(obs))
+        sampled, act_values, act_log_prob, act_phi = model._act(obs)
+        th.testing.assert_close(act_values, expected[0])
+        th.testing.assert_close(act_log_prob, model.policy.evaluate_actions(obs, sampled)[1])
+        th.testing.assert_close(act_phi, model.phi(obs))

@@ -178,6 +178,13 @@ class DracoRolloutBuffer(RolloutBuffer):
             next_non_terminal=1.0 - self.terminated,
         )
 
+    def successor_not_stored(self) -> np.ndarray:
+        """``(n_steps, n_envs)`` bool: the steps whose successor ``S'`` is not the next stored observation of
+        their env (game ends and the rollout's last step); it is then only in ``next_observations``."""
+        outside = self.episode_ends.astype(bool)
+        outside[-1] = True
+        return outside
+
     def get(self, batch_size: int | None = None) -> Generator[DracoRolloutBufferSamples, None, None]:  # type: ignore[override]
         assert self.full, "the rollout buffer is not full"
         # The global numpy generator, as SB3's RolloutBuffer: seeded by ``set_random_seed``.
@@ -195,12 +202,10 @@ class DracoRolloutBuffer(RolloutBuffer):
                 "scaled_payoffs",
             ):
                 self.__dict__[name] = self.swap_and_flatten(self.__dict__[name])
-            # Flat (env-major) index of the row holding each row's successor observation; -1 at game ends
-            # and at the last step, whose successor is only in next_observations.
-            n = self.buffer_size
+            # Flat (env-major) index of the row holding each row's successor observation; -1 where the
+            # successor is only in next_observations.
             following = np.arange(self.buffer_size * self.n_envs) + 1
-            inside = (np.arange(n) < n - 1)[:, None] & ~self.episode_ends.astype(bool)
-            self._successor = np.where(inside.T.reshape(-1), following, -1)
+            self._successor = np.where(self.successor_not_stored().T.reshape(-1), -1, following)
             self.generator_ready = True
         if batch_size is None:
             batch_size = self.buffer_size * self.n_envs

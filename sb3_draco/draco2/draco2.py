@@ -21,6 +21,7 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.distributions import Distribution
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.policies import ActorCriticPolicy, BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule, TensorDict
@@ -680,18 +681,30 @@ class DRACO2(OnPolicyAlgorithm):
         callback.on_rollout_end()
         return True
 
+    def _forward(self, obs: th.Tensor) -> tuple[Distribution, th.Tensor, th.Tensor]:
+        """``ActorCriticPolicy``'s forward pass up to the action distribution, keeping ``phi(obs)``: the actor,
+        the critic and the curiosity and credit models all read the extractor (shared, as in the paper), so it
+        runs once.
+
+        :return: the action distribution, the values and the features ``phi(obs)``
+        """
+        policy = self.policy
+        features = policy.extract_features(obs)
+        if policy.share_features_extractor:
+            assert isinstance(features, th.Tensor)
+            phi = features
+            latent_pi, latent_vf = policy.mlp_extractor(features)
+        else:
+            phi, vf_features = features
+            latent_pi = policy.mlp_extractor.forward_actor(phi)
+            latent_vf = policy.mlp_extractor.forward_critic(vf_features)
+        return policy._get_action_dist_from_latent(latent_pi), policy.value_net(latent_vf), phi
+
     def _act(self, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
         """The policy's forward pass (sampled action, value, log-probability) that also returns ``phi(obs)``."""
-        policy = self.policy
-        if not policy.share_features_extractor:
-            actions, values, log_probs = policy(obs)
-            return actions, values, log_probs, self.phi(obs)
-        features = policy.extract_features(obs)
-        assert isinstance(features, th.Tensor)
-        latent_pi, latent_vf = policy.mlp_extractor(features)
-        distribution = policy._get_action_dist_from_latent(latent_pi)
+        distribution, values, phi = self._forward(obs)
         actions = distribution.get_actions()
-        return actions, policy.value_net(latent_vf), distribution.log_prob(actions), features
+        return actions, values, distribution.log_prob(actions), phi
 
     def _process_rollout(self, buffer: DracoRolloutBuffer, phi: th.Tensor | None = None) -> None:
         """Learning rewards, average reward, differential advantages and the FSP side of one rollout.
@@ -758,24 +771,15 @@ class DRACO2(OnPolicyAlgorithm):
             stats["fsp_best_response_fraction"] = float(buffer.br_mask.mean())
         self._rollout_stats = stats
 
-    def _successors(self, buffer: DracoRolloutBuffer) -> tuple[np.ndarray, np.ndarray]:
-        """The steps whose successor ``S'`` is not the next stored observation: episode ends and the last step.
-
-        :return: their step and env indices
-        """
-        need = buffer.episode_ends.astype(bool)
-        need[-1] = True
-        steps, envs = np.nonzero(need)
-        return steps, envs
-
     def _next_features(self, buffer: DracoRolloutBuffer, phi: th.Tensor) -> th.Tensor:
         """``phi(S_{t+1})`` of every step from ``phi(S_t)`` of the rollout (flat, step-major): the next step's
-        features, or (see :meth:`_successors`) those of the true successor, computed in one batch."""
+        features, or (see :meth:`DracoRolloutBuffer.successor_not_stored`) those of the true successor, computed in
+        one batch."""
         n_steps, n_envs = buffer.buffer_size, buffer.n_envs
         by_step = phi.reshape(n_steps, n_envs, -1)
         following = th.empty_like(by_step)
         following[:-1] = by_step[1:]
-        steps, envs = self._successors(buffer)
+        steps, envs = np.nonzero(buffer.successor_not_stored())
         assert self.curiosity is not None
         following[steps, envs] = self.curiosity.features(self._tensor(buffer.next_observations[steps, envs]))
         return following.reshape(phi.shape)
@@ -785,7 +789,7 @@ class DRACO2(OnPolicyAlgorithm):
         rollout) the value of the true successor, evaluated in one batch."""
         next_values = np.empty_like(buffer.values)
         next_values[:-1] = buffer.values[1:]
-        steps, envs = self._successors(buffer)
+        steps, envs = np.nonzero(buffer.successor_not_stored())
         with th.no_grad():
             obs = self._tensor(buffer.next_observations[steps, envs])
             next_values[steps, envs] = self.policy.predict_values(obs).cpu().numpy().reshape(-1)
@@ -946,20 +950,12 @@ class DRACO2(OnPolicyAlgorithm):
     def _evaluate_actions(
         self, obs: th.Tensor, actions: th.Tensor
     ) -> tuple[th.Tensor, th.Tensor, th.Tensor | None, th.Tensor]:
-        """``ActorCriticPolicy.evaluate_actions`` that also returns ``phi(obs)``, computed once for the actor, the
-        critic and the curiosity model (which all read the shared extractor, as in the paper).
+        """``ActorCriticPolicy.evaluate_actions`` that also returns ``phi(obs)`` (see :meth:`_forward`).
 
         :return: values, log-probabilities of ``actions``, entropy and the features
         """
-        policy = self.policy
-        if not policy.share_features_extractor:
-            values, log_prob, entropy = policy.evaluate_actions(obs, actions)
-            return values, log_prob, entropy, self.phi(obs)
-        features = policy.extract_features(obs)
-        assert isinstance(features, th.Tensor)
-        latent_pi, latent_vf = policy.mlp_extractor(features)
-        distribution = policy._get_action_dist_from_latent(latent_pi)
-        return policy.value_net(latent_vf), distribution.log_prob(actions), distribution.entropy(), features
+        distribution, values, phi = self._forward(obs)
+        return values, distribution.log_prob(actions), distribution.entropy(), phi
 
     def _batch_next_features(self, phi: th.Tensor, data: DracoRolloutBufferSamples) -> th.Tensor:
         """``phi(S_{t+1})`` of a minibatch: the features of the row that holds the successor where the batch has
